@@ -1,0 +1,49 @@
+# suitcap_add_plugin(NAME SOURCES ... LIBS ... [DEFINITIONS ...]): a stage
+# plugin library "suitcap_<name>.so" with hidden symbols (only the versioned C
+# entry point is exported), placed in lib/suitcap/plugins/ with its manifest
+# generated from the built library.
+if(SKBUILD)
+  set(SUITCAP_PLUGIN_DEST ${SKBUILD_DATA_DIR}/${SUITCAP_PLUGIN_INSTALL_DIR})
+else()
+  set(SUITCAP_PLUGIN_DEST ${SUITCAP_PLUGIN_INSTALL_DIR})
+endif()
+
+function(suitcap_add_plugin name)
+  cmake_parse_arguments(P "NO_MANIFEST;NO_INSTALL" "OUTPUT_DIR" "SOURCES;LIBS;DEFINITIONS" ${ARGN})
+  if(NOT P_OUTPUT_DIR)
+    set(P_OUTPUT_DIR ${SUITCAP_PLUGIN_OUTPUT_DIR})
+  endif()
+  add_library(suitcap_${name} MODULE ${P_SOURCES})
+  target_link_libraries(suitcap_${name} PRIVATE suitcap::stages ${P_LIBS})
+  target_compile_definitions(suitcap_${name} PRIVATE ${P_DEFINITIONS})
+  set_target_properties(suitcap_${name} PROPERTIES
+    PREFIX ""
+    CXX_VISIBILITY_PRESET hidden
+    VISIBILITY_INLINES_HIDDEN ON
+    LIBRARY_OUTPUT_DIRECTORY ${P_OUTPUT_DIR})
+  target_link_options(suitcap_${name} PRIVATE -Wl,--no-undefined)
+  if(NOT P_NO_INSTALL)
+    install(TARGETS suitcap_${name} LIBRARY DESTINATION ${SUITCAP_PLUGIN_DEST})
+  endif()
+  if(NOT P_NO_MANIFEST)
+    add_custom_command(TARGET suitcap_${name} POST_BUILD
+      COMMAND suitcap-plugin-manifest $<TARGET_FILE:suitcap_${name}>
+              ${P_OUTPUT_DIR}/suitcap_${name}.suitcap-plugin.json
+      COMMENT "manifest of plugin ${name}" VERBATIM)
+    add_dependencies(suitcap_${name} suitcap-plugin-manifest)
+    if(NOT P_NO_INSTALL)
+      install(FILES ${P_OUTPUT_DIR}/suitcap_${name}.suitcap-plugin.json DESTINATION ${SUITCAP_PLUGIN_DEST})
+    endif()
+  endif()
+endfunction()
+
+suitcap_add_plugin(harris SOURCES opencv_corners/opencv_corners.cc LIBS opencv_imgproc DEFINITIONS SUITCAP_HARRIS)
+suitcap_add_plugin(shitomasi SOURCES opencv_corners/opencv_corners.cc LIBS opencv_imgproc)
+suitcap_add_plugin(tesseract SOURCES tesseract/tesseract_classifier.cc LIBS PkgConfig::TESSERACT opencv_imgproc)
+suitcap_add_plugin(ransac SOURCES triangulate/triangulate.cc LIBS suitcap::geometry DEFINITIONS SUITCAP_TRIANGULATOR_RANSAC)
+suitcap_add_plugin(dlt SOURCES triangulate/triangulate.cc LIBS suitcap::geometry)
+suitcap_add_plugin(none SOURCES inpaint_none/inpaint_none.cc)
+
+if(SUITCAP_BUILD_TESTS)
+  add_subdirectory(testing)
+endif()

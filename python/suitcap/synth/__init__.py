@@ -1,0 +1,1 @@
+"""Synthetic capture generators (pure Python: numpy, OpenCV, Pillow)."""

@@ -1,0 +1,22 @@
+"""Shared fixtures for the Python tests (generator + scorer)."""
+
+import os
+import sys
+
+import pytest
+
+_PY = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "python")
+try:  # installed (pip install -e .) or on PYTHONPATH
+    import suitcap  # noqa: F401
+except ImportError:
+    sys.path.insert(0, os.path.abspath(_PY))
+
+
+@pytest.fixture(scope="session")
+def clean_capture(tmp_path_factory):
+    """Default geometry, 3 cameras x 2 frames, no noise and no blur."""
+    from suitcap.synth.patch import generate
+
+    out = tmp_path_factory.mktemp("cap") / "clean"
+    generate(out, seed=0, cameras=3, frames=2, noise=0.0, blur=0.0, progress=False)
+    return str(out)
