@@ -127,7 +127,7 @@ std::string ImageResultToJson(const ImageResult& r, const std::string& image_pat
   j["width"] = r.width;
   j["height"] = r.height;
   json corners = json::array();
-  for (const Corner& c : r.corners) corners.push_back({Round(c.x, 1e4), Round(c.y, 1e4), c.score});
+  for (const Corner& c : r.corners) corners.push_back({c.x, c.y, c.score});
   j["corners"] = std::move(corners);
   json quads = json::array();
   for (const AcceptedQuad& q : r.labeling.quads) {
@@ -227,9 +227,8 @@ void WriteC3d(const std::filesystem::path& path, const InpaintResult& result, do
   ezc3d::ParametersNS::GroupNS::Parameter rate("RATE");
   rate.set(std::vector<double>{fps});
   c3d.parameter("POINT", rate);
-  ezc3d::ParametersNS::GroupNS::Parameter units("UNITS");
-  units.set(std::string("mm"));
-  c3d.parameter("POINT", units);
+  // POINT:UNITS is ezc3d's default "mm" (setting it again corrupts files
+  // with more than 255 points in ezc3d 1.7.2: the LABELS2 split).
   std::vector<std::string> names;
   names.reserve(result.num_vertices);
   for (int v = 0; v < result.num_vertices; ++v) names.push_back(Suit::CornerName(v));

@@ -33,16 +33,25 @@ bool ParseInt(const std::string& text, int* value) {
   if (text.empty()) return false;
   const char* begin = text.data();
   const char* end = text.data() + text.size();
-  if (*begin == '+') ++begin;
-  auto [ptr, ec] = std::from_chars(begin, end, *value);
-  return ec == std::errc() && ptr == end;
+  // from_chars takes no '+': skip one, but do not accept "+-3".
+  if (*begin == '+' && (++begin == end || *begin == '-')) return false;
+  int v = 0;
+  auto [ptr, ec] = std::from_chars(begin, end, v);
+  if (ec != std::errc() || ptr != end) return false;
+  *value = v;
+  return true;
 }
 
 bool ParseFiniteDouble(const std::string& text, double* value) {
+  // std::from_chars, not strtod: strtod skips leading whitespace, reads hex
+  // floats ("0x1p3") and depends on the C locale's decimal point.
   if (text.empty()) return false;
-  char* end = nullptr;
-  const double v = std::strtod(text.c_str(), &end);
-  if (end != text.c_str() + text.size() || !std::isfinite(v)) return false;
+  const char* begin = text.data();
+  const char* end = text.data() + text.size();
+  if (*begin == '+' && (++begin == end || *begin == '-')) return false;
+  double v = 0;
+  auto [ptr, ec] = std::from_chars(begin, end, v, std::chars_format::general);
+  if (ec != std::errc() || ptr != end || !std::isfinite(v)) return false;
   *value = v;
   return true;
 }

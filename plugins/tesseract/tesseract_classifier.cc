@@ -15,6 +15,7 @@
 #include <tesseract/resultiterator.h>
 
 #include <algorithm>
+#include <array>
 #include <cstdlib>
 #include <memory>
 #include <opencv2/imgproc.hpp>
@@ -42,9 +43,12 @@ class TesseractClassifier : public QuadClassifier {
     double min_confidence = 70;
     // Least lead of the best orientation over the second best (0..100).
     double min_margin = 10;
+    // Reject when the half-turned square also reads as a code with at least
+    // this confidence (0..100; 100 = never reject).
+    double max_flipped_confidence = 30;
     // Pixels trimmed off each side of the rectified inner square before OCR
     // (the blurred black neighbours bleed a few pixels in).
-    int inset_px = 4;
+    int inset_px = 6;
     // Binarize the crop (Otsu) before OCR.
     bool binarize = true;
     // Upscale factor of the crop before OCR.
@@ -66,6 +70,9 @@ class TesseractClassifier : public QuadClassifier {
       if (psm < 0 || psm > 13) return fail("'psm': must be a Tesseract page segmentation mode 0..13");
       if (!(min_confidence >= 0 && min_confidence <= 100)) return fail("'min_confidence': must be in [0, 100]");
       if (!(min_margin >= 0 && min_margin <= 100)) return fail("'min_margin': must be in [0, 100]");
+      if (!(max_flipped_confidence >= 0 && max_flipped_confidence <= 100)) {
+        return fail("'max_flipped_confidence': must be in [0, 100]");
+      }
       if (inset_px < 0 || 2 * inset_px >= rectified_inner - 8) {
         return fail("'inset_px': must be in [0, rectified_inner / 2 - 4)");
       }
@@ -83,6 +90,8 @@ class TesseractClassifier : public QuadClassifier {
         .Add("psm", &Options::psm, "Tesseract page segmentation mode")
         .Add("min_confidence", &Options::min_confidence, "least per-character confidence (0..100)")
         .Add("min_margin", &Options::min_margin, "least lead over the second-best orientation")
+        .Add("max_flipped_confidence", &Options::max_flipped_confidence,
+             "reject if the half-turned square reads with this confidence (100 = off)")
         .Add("inset_px", &Options::inset_px, "pixels trimmed off each side of the inner square before OCR")
         .Add("binarize", &Options::binarize, "Otsu-binarize the crop before OCR")
         .Add("scale", &Options::scale, "upscale factor before OCR")
@@ -125,8 +134,10 @@ class TesseractClassifier : public QuadClassifier {
       if (!HasInk(batch.Image(i, 0)(inner))) continue;
       Read best, second;
       int best_o = -1;
+      std::array<Read, 4> reads;
       for (int orient = 0; orient < 4; ++orient) {
         const Read r = ReadCode(batch.Image(i, orient)(crop));
+        reads[orient] = r;
         if (r.code.empty()) continue;
         if (r.confidence > best.confidence) {
           second = best;
@@ -138,6 +149,11 @@ class TesseractClassifier : public QuadClassifier {
       }
       if (best_o < 0 || best.confidence < o_.min_confidence) continue;
       if (best.confidence - second.confidence < o_.min_margin) continue;
+      // Tesseract reads many upside-down pairs as other valid codes (VY as
+      // AA, L1 as T1): if the half-turned square also reads, the upright
+      // orientation is not trustworthy.
+      const Read& flipped = reads[(best_o + 2) % 4];
+      if (!flipped.code.empty() && flipped.confidence >= o_.max_flipped_confidence) continue;
       out.push_back({i, best_o, best.code, best.confidence / 100.0});
     }
     return out;
