@@ -144,7 +144,7 @@ TEST_F(CameraTest, ReadsHandWrittenMrcalText) {
   EXPECT_EQ(cam.intrinsics()[3], 479.5);
   Eigen::Vector2d q;
   ASSERT_TRUE(cam.Project({100, -50, 1000}, &q));
-  // Distortion-free pinhole: exact up to rounding.
+  // Distortion-free: u = cx + fx x/z exactly, up to double rounding (1e-13 px).
   EXPECT_NEAR(q.x(), 639.5 + 100.0, 1e-9);
   EXPECT_NEAR(q.y(), 479.5 - 50.0, 1e-9);
 }
@@ -167,13 +167,16 @@ TEST(Camera, PoseConventionsAndRotation) {
   // R is a rotation and agrees with Rodrigues r (angle |r| about r/|r|).
   const Eigen::Vector3d r(kRt[0], kRt[1], kRt[2]);
   const Eigen::Matrix3d R_ref = Eigen::AngleAxisd(r.norm(), r.normalized()).toRotationMatrix();
+  // 1e-14: entries of a rotation are O(1); two double evaluations differ by
+  // a few ulps (~1e-16), a wrong axis or sign by O(0.1).
   EXPECT_LT((cam.rotation() - R_ref).norm(), 1e-14);
   EXPECT_LT((cam.rotation() * cam.rotation().transpose() - Eigen::Matrix3d::Identity()).norm(), 1e-14);
   EXPECT_EQ(cam.translation(), Eigen::Vector3d(kRt[3], kRt[4], kRt[5]));
-  // The centre maps to the camera origin.
-  EXPECT_LT(cam.CamFromWorld(cam.CenterInWorld()).norm(), 1e-9);  // mm; 1480 mm * 1e-15 rounding
+  // The centre maps to the camera origin: 1e-9 mm, rounding of |t| = 1.5e3 mm
+  // at ~1e-16 relative is ~1e-13 mm.
+  EXPECT_LT(cam.CamFromWorld(cam.CenterInWorld()).norm(), 1e-9);
   const Eigen::Vector3d pw(10, 20, 30);
-  EXPECT_LT((cam.CamFromWorld(pw) - (R_ref * pw + cam.translation())).norm(), 1e-10);
+  EXPECT_LT((cam.CamFromWorld(pw) - (R_ref * pw + cam.translation())).norm(), 1e-10);  // same rounding bound
   // A point behind the camera is reported as such.
   Eigen::Vector2d q;
   const Eigen::Vector3d behind = cam.rotation().transpose() * (Eigen::Vector3d(0, 0, -500) - cam.translation());
@@ -242,7 +245,7 @@ TEST(Camera, FromParametersValidates) {
   const Camera pin = Camera::FromParameters("p", "LENSMODEL_PINHOLE", {800, 810, 320, 240},
                                             {0, 0, 0, 0, 0, 0}, 640, 480);
   Eigen::Vector2d q;
-  ASSERT_TRUE(pin.Project({50, 25, 500}, &q));
+  ASSERT_TRUE(pin.Project({50, 25, 500}, &q));  // 1e-9 px: rounding only
   EXPECT_NEAR(q.x(), 320 + 800 * 0.1, 1e-9);
   EXPECT_NEAR(q.y(), 240 + 810 * 0.05, 1e-9);
 }

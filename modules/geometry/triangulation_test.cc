@@ -81,7 +81,7 @@ TEST(Triangulation, LinearIsExactWithoutNoise) {
     // 1e-6 mm: only rounding and mrcal's iterative unprojection (~1e-12 rad,
     // i.e. ~1e-9 mm at 1.5 m) separate the result from the truth.
     EXPECT_LT((x - p).norm(), 1e-6) << p.transpose();
-    for (double e : ReprojectionErrors(obs, p)) EXPECT_LT(e, 1e-9);
+    for (double e : ReprojectionErrors(obs, p)) EXPECT_LT(e, 1e-9);  // px: rounding only
     // Two cameras suffice.
     ASSERT_TRUE(LinearTriangulate({obs[0], obs[3]}, &x));
     EXPECT_LT((x - p).norm(), 1e-6);
@@ -162,7 +162,7 @@ TEST(Triangulation, ReprojectionErrorsAreInfiniteBehindTheCamera) {
   obs[2].pixel += Eigen::Vector2d(3, 4);
   const auto err = ReprojectionErrors(obs, p);
   ASSERT_EQ(err.size(), 4u);
-  EXPECT_NEAR(err[2], 5.0, 1e-9);
+  EXPECT_NEAR(err[2], 5.0, 1e-9);  // a 3-4-5 offset; 1e-9 px is rounding
   EXPECT_LT(err[0], 1e-9);
   // A point behind camera 0 (on the far side of its centre from the target).
   const Eigen::Vector3d behind = cams[0].CenterInWorld() * 1.5;

@@ -129,7 +129,8 @@ std::array<int, 4> Sorted(std::array<int, 4> a) {
 
 TEST(CandidateQuads, BoardHelperPutsCornersOnXJunctions) {
   // Self-check of the renderer: around each inner grid point the four
-  // quadrants alternate white / black, ~5 px away.
+  // quadrants alternate white / black, 5 px away (a fifth of a square:
+  // clear of the edges' blur and of the markers).
   const Board b = MakeBoard(1);
   for (int i = 1; i < kCols; ++i) {
     for (int j = 1; j < kRows; ++j) {
@@ -268,7 +269,11 @@ TEST(CandidateQuads, OrientationsAreRotationsAndFollowTheCornerOrder) {
       }
       EXPECT_EQ(darkest, (m - o + 4) % 4) << "candidate " << c << " orientation " << o;
     }
-    // White inside, black margin (the neighbouring black squares).
+    // White inside, black margin (the neighbouring black squares): the
+    // rendered levels are 230 and 25; 180 / 70 leave room for blur at the
+    // edges of the sampled bands, while a quad one square off would swap them.
+    // (A band along the middle of the bottom half avoids the marker in most
+    // orientations; the marker covers < 15% of it in the others.)
     EXPECT_GT(cv::mean(o0(cv::Rect(30, 60, 44, 14)))[0], 180);
     EXPECT_LT(cv::mean(o0(cv::Rect(40, 4, 24, 10)))[0], 70);
   }
