@@ -221,10 +221,12 @@ PYBIND11_MODULE(_core, m) {
         py::array_t<uint8_t> pixels({static_cast<py::ssize_t>(q.corners.size()), py::ssize_t{4},
                                      static_cast<py::ssize_t>(q.size), static_cast<py::ssize_t>(q.size)});
         std::memcpy(pixels.mutable_data(), q.pixels.data(), q.pixels.size());
-        return py::make_tuple(q.corners, pixels);
+        py::dict counts(py::arg("combinations") = q.counts.combinations, py::arg("convex") = q.counts.convex,
+                        py::arg("geometric") = q.counts.geometric, py::arg("accepted") = q.counts.accepted);
+        return py::make_tuple(q.corners, pixels, counts);
       },
       py::arg("image"), py::arg("corners"), py::arg("options") = std::vector<std::pair<std::string, std::string>>{},
-      "the run-time candidate quad generator: (corner index quads, (N, 4, S, S) rectified images)");
+      "the run-time candidate quad generator: (corner index quads, (N, 4, S, S) rectified images, counts)");
 
   py::class_<PyPipeline>(m, "Pipeline")
       .def(py::init<const std::string&, const std::vector<std::string>&, const std::vector<std::string>&>(),

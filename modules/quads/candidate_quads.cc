@@ -110,21 +110,29 @@ CandidateQuads GenerateCandidateQuads(const cv::Mat& grey, const std::vector<Cor
   out.size = o.rectified_inner + 2 * o.rectified_margin;
   const int n = static_cast<int>(corners.size());
 
-  GridIndex grid{std::max(o.max_edge_px, 1.0), {}};
-  for (int i = 0; i < n; ++i) {
-    grid.cells[GridIndex::Key(static_cast<int>(std::floor(corners[i].x / grid.cell)),
-                              static_cast<int>(std::floor(corners[i].y / grid.cell)))]
-        .push_back(i);
+  // Two hash grids: coarse for the seed's edge neighbours, fine for the
+  // small search around the predicted opposite corner.
+  GridIndex coarse{std::max(o.max_edge_px, 1.0), {}};
+  GridIndex fine{std::max(4.0, 0.25 * o.max_edge_px), {}};
+  for (GridIndex* g : {&coarse, &fine}) {
+    for (int i = 0; i < n; ++i) {
+      g->cells[GridIndex::Key(static_cast<int>(std::floor(corners[i].x / g->cell)),
+                              static_cast<int>(std::floor(corners[i].y / g->cell)))]
+          .push_back(i);
+    }
   }
-  // Corners with index > `above` within `radius` of `p` (radius <= cell).
-  auto within = [&](const cv::Point2d& p, double radius, int above, std::vector<int>* found) {
+  // Corners with index > `above` within `radius` of `p`.
+  auto within = [&](const GridIndex& grid, const cv::Point2d& p, double radius, int above,
+                    std::vector<int>* found) {
     found->clear();
-    const int cx = static_cast<int>(std::floor(p.x / grid.cell));
-    const int cy = static_cast<int>(std::floor(p.y / grid.cell));
+    const int x0 = static_cast<int>(std::floor((p.x - radius) / grid.cell));
+    const int x1 = static_cast<int>(std::floor((p.x + radius) / grid.cell));
+    const int y0 = static_cast<int>(std::floor((p.y - radius) / grid.cell));
+    const int y1 = static_cast<int>(std::floor((p.y + radius) / grid.cell));
     const double r2 = radius * radius;
-    for (int dx = -1; dx <= 1; ++dx) {
-      for (int dy = -1; dy <= 1; ++dy) {
-        auto it = grid.cells.find(GridIndex::Key(cx + dx, cy + dy));
+    for (int cx = x0; cx <= x1; ++cx) {
+      for (int cy = y0; cy <= y1; ++cy) {
+        auto it = grid.cells.find(GridIndex::Key(cx, cy));
         if (it == grid.cells.end()) continue;
         for (int j : it->second) {
           if (j <= above) continue;
@@ -145,7 +153,7 @@ CandidateQuads GenerateCandidateQuads(const cv::Mat& grey, const std::vector<Cor
   std::vector<double> scores;
   for (int s = 0; s < n; ++s) {
     const cv::Point2d ps(corners[s].x, corners[s].y);
-    within(ps, o.max_edge_px, s, &near);
+    within(coarse, ps, o.max_edge_px, s, &near);
     if (near.size() < 3) continue;
     for (size_t ia = 0; ia < near.size(); ++ia) {
       const cv::Point2d pa(corners[near[ia]].x, corners[near[ia]].y);
@@ -160,7 +168,7 @@ CandidateQuads GenerateCandidateQuads(const cv::Mat& grey, const std::vector<Cor
         if (std::max(la, lb) > o.max_edge_ratio * std::min(la, lb)) continue;
         const double cosang = ea.dot(eb) / (la * lb);
         if (cosang < min_cos || cosang > max_cos) continue;
-        within(pa + eb, o.max_parallelogram_error * 0.5 * (la + lb), s, &opposite);
+        within(fine, pa + eb, o.max_parallelogram_error * 0.5 * (la + lb), s, &opposite);
         for (int c : opposite) {
           if (c == near[ia] || c == near[ib]) continue;
           ++out.counts.combinations;
@@ -210,20 +218,23 @@ CandidateQuads GenerateCandidateQuads(const cv::Mat& grey, const std::vector<Cor
           if (!angles_ok) continue;
           ++out.counts.geometric;
 
-          double sum = 0, sum2 = 0;
-          constexpr int kGrid = 8;
-          for (int iy = 0; iy < kGrid; ++iy) {
-            for (int ix = 0; ix < kGrid; ++ix) {
-              const cv::Point2d m =
-                  MapUnit(q, 0.15 + 0.7 * (ix + 0.5) / kGrid, 0.15 + 0.7 * (iy + 0.5) / kGrid);
-              const double v = Sample(grey, m.x, m.y);
-              sum += v;
-              sum2 += v * v;
-            }
+          // Quick test first (most candidates fail it): at the middle of at
+          // least three of the four edges, inside must beat outside by
+          // min_contrast.
+          int mid_ok = 0;
+          for (int side = 0; side < 4; ++side) {
+            const double r = o.ring_inset;
+            const cv::Point2d in = side == 0   ? MapUnit(q, 0.5, r)
+                                   : side == 1 ? MapUnit(q, 1 - r, 0.5)
+                                   : side == 2 ? MapUnit(q, 0.5, 1 - r)
+                                               : MapUnit(q, r, 0.5);
+            const cv::Point2d outp = side == 0   ? MapUnit(q, 0.5, -0.25)
+                                     : side == 1 ? MapUnit(q, 1.25, 0.5)
+                                     : side == 2 ? MapUnit(q, 0.5, 1.25)
+                                                 : MapUnit(q, -0.25, 0.5);
+            mid_ok += Sample(grey, in.x, in.y) - Sample(grey, outp.x, outp.y) >= o.min_contrast;
           }
-          const double mean = sum / (kGrid * kGrid);
-          const double stdev = std::sqrt(std::max(0.0, sum2 / (kGrid * kGrid) - mean * mean));
-          if (mean < o.min_inner_mean || stdev > o.max_inner_std) continue;
+          if (mid_ok < 3) continue;
           // Each side of a white square: just outside it is a black square,
           // just inside it is white (the code sits in the middle). Over the
           // 28 samples of the four sides, the (k+1)-th darkest inside sample
@@ -272,6 +283,20 @@ CandidateQuads GenerateCandidateQuads(const cv::Mat& grey, const std::vector<Cor
             }
           }
           if (!corners_ok) continue;
+          double sum = 0, sum2 = 0;
+          constexpr int kGrid = 8;
+          for (int iy = 0; iy < kGrid; ++iy) {
+            for (int ix = 0; ix < kGrid; ++ix) {
+              const cv::Point2d m =
+                  MapUnit(q, 0.15 + 0.7 * (ix + 0.5) / kGrid, 0.15 + 0.7 * (iy + 0.5) / kGrid);
+              const double v = Sample(grey, m.x, m.y);
+              sum += v;
+              sum2 += v * v;
+            }
+          }
+          const double mean = sum / (kGrid * kGrid);
+          const double stdev = std::sqrt(std::max(0.0, sum2 / (kGrid * kGrid) - mean * mean));
+          if (mean < o.min_inner_mean || stdev > o.max_inner_std) continue;
           std::array<int, 4> key = qid;
           std::sort(key.begin(), key.end());
           if (!seen.insert(key).second) continue;
