@@ -49,8 +49,9 @@ py::dict ImageResultToDict(const ImageResult& r) {
   out["quads"] = quads;
   out["labels"] = r.labeling.labels;
   out["num_candidates"] = r.num_candidates;
-  out["timings_ms"] = py::dict(py::arg("corners") = r.timings.corners_ms, py::arg("quads") = r.timings.quads_ms,
-                               py::arg("classify") = r.timings.classify_ms, py::arg("label") = r.timings.label_ms);
+  out["timings_ms"] =
+      py::dict(py::arg("corners") = r.timings.corners_ms, py::arg("quads") = r.timings.quads_ms,
+               py::arg("classify") = r.timings.classify_ms, py::arg("label") = r.timings.label_ms);
   return out;
 }
 
@@ -103,7 +104,34 @@ class PyPipeline {
       results = worker_.quad_classifier->Classify(view);
     }
     py::list out;
-    for (const QuadResult& r : results) out.append(py::make_tuple(r.candidate, r.orientation, r.code, r.confidence));
+    for (const QuadResult& r : results)
+      out.append(py::make_tuple(r.candidate, r.orientation, r.code, r.confidence));
+    return out;
+  }
+
+  // The per-frame stage: labeled observations (corner_id, camera index, x, y)
+  // of one frame -> labeled 3D points, with the config's triangulator.
+  py::list Triangulate(const std::string& rig_dir,
+                       const std::vector<std::tuple<int, int, double, double>>& obs) {
+    const Rig rig = Rig::FromDirectory(rig_dir);
+    std::vector<Observation> o;
+    for (const auto& [id, cam, x, y] : obs) o.push_back({id, cam, Eigen::Vector2d(x, y)});
+    std::vector<Point3> pts;
+    {
+      py::gil_scoped_release release;
+      pts = worker_.triangulator->Triangulate(rig, o);
+    }
+    py::list out;
+    for (const Point3& p : pts) {
+      py::dict d;
+      d["id"] = p.corner_id;
+      d["xyz_mm"] = std::array<double, 3>{p.xyz_mm.x(), p.xyz_mm.y(), p.xyz_mm.z()};
+      d["mean_reproj_px"] = p.mean_reproj_px;
+      d["cameras"] = p.cameras;
+      d["residuals_px"] = p.residuals_px;
+      d["rejected_cameras"] = p.rejected_cameras;
+      out.append(d);
+    }
     return out;
   }
 
@@ -134,9 +162,8 @@ PYBIND11_MODULE(_core, m) {
       .def_static(
           "from_parameters",
           [](const std::string& name, const std::string& lensmodel, std::vector<double> intrinsics,
-             std::array<double, 6> rt, int w, int h) {
-            return Camera::FromParameters(name, lensmodel, std::move(intrinsics), rt, w, h);
-          },
+             std::array<double, 6> rt, int w,
+             int h) { return Camera::FromParameters(name, lensmodel, std::move(intrinsics), rt, w, h); },
           py::arg("name"), py::arg("lensmodel"), py::arg("intrinsics"), py::arg("rt_cam_from_world"),
           py::arg("width"), py::arg("height"))
       .def("write_file", &Camera::WriteFile, py::arg("path"))
@@ -163,20 +190,20 @@ PYBIND11_MODULE(_core, m) {
             return out;
           },
           py::arg("points_in_world_mm"), "project (N, 3) world points (mm) to (N, 2) pixels (mrcal)")
-      .def("unproject", [](const Camera& cam, double x, double y) {
-        return cam.Unproject(Eigen::Vector2d(x, y));
-      });
+      .def("unproject",
+           [](const Camera& cam, double x, double y) { return cam.Unproject(Eigen::Vector2d(x, y)); });
 
   py::class_<Suit>(m, "Suit")
       .def_static("from_file", &Suit::FromFile, py::arg("path"))
       .def_property_readonly("name", &Suit::name)
       .def_property_readonly("alphabet", &Suit::alphabet)
       .def_property_readonly("num_corners", &Suit::num_corners)
-      .def_property_readonly("codes", [](const Suit& s) {
-        std::vector<std::pair<std::string, std::array<int, 4>>> out;
-        for (const auto& c : s.codes()) out.emplace_back(c.code, c.corners);
-        return out;
-      })
+      .def_property_readonly("codes",
+                             [](const Suit& s) {
+                               std::vector<std::pair<std::string, std::array<int, 4>>> out;
+                               for (const auto& c : s.codes()) out.emplace_back(c.code, c.corners);
+                               return out;
+                             })
       .def("label", &Suit::Label, py::arg("code"), py::arg("i_q"),
            "the paper's l(code, i_q): corner id of corner i_q (0..3 clockwise from the code's top-left)");
 
@@ -225,7 +252,8 @@ PYBIND11_MODULE(_core, m) {
                         py::arg("geometric") = q.counts.geometric, py::arg("accepted") = q.counts.accepted);
         return py::make_tuple(q.corners, pixels, counts);
       },
-      py::arg("image"), py::arg("corners"), py::arg("options") = std::vector<std::pair<std::string, std::string>>{},
+      py::arg("image"), py::arg("corners"),
+      py::arg("options") = std::vector<std::pair<std::string, std::string>>{},
       "the run-time candidate quad generator: (corner index quads, (N, 4, S, S) rectified images, counts)");
 
   py::class_<PyPipeline>(m, "Pipeline")
@@ -235,13 +263,16 @@ PYBIND11_MODULE(_core, m) {
       .def("detect_corners", &PyPipeline::DetectCorners, py::arg("image"))
       .def("process_image", &PyPipeline::ProcessImage, py::arg("image"), py::arg("suit"))
       .def("classify_quads", &PyPipeline::ClassifyQuads, py::arg("pixels"),
-           "run the quad classifier on (N, 4, S, S) rectified candidates: [(candidate, orientation, code, confidence)]")
+           "run the quad classifier on (N, 4, S, S) rectified candidates: [(candidate, orientation, code, "
+           "confidence)]")
+      .def("triangulate", &PyPipeline::Triangulate, py::arg("rig_dir"), py::arg("observations"),
+           "the per-frame stage: [(corner_id, camera_index, x, y)] -> labeled 3D points")
       .def_property_readonly("config_hash", &PyPipeline::config_hash);
 
   m.def(
       "run_capture",
-      [](const std::string& config, const std::string& rig, const std::string& suit, const std::string& images,
-         const std::string& out, const std::vector<std::string>& overrides,
+      [](const std::string& config, const std::string& rig, const std::string& suit,
+         const std::string& images, const std::string& out, const std::vector<std::string>& overrides,
          const std::vector<std::string>& plugin_path, bool resume, bool overwrite, bool quiet) {
         PipelineConfig cfg = PipelineConfig::Load(config, overrides);
         std::vector<std::filesystem::path> dirs = Paths(plugin_path);

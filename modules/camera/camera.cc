@@ -37,8 +37,7 @@ Camera Camera::FromFile(const std::filesystem::path& path) {
   // Read through our own ReadFile so a directory or unreadable file gets a
   // clear message, then let libmrcal parse.
   const std::string text = ReadFile(path);
-  mrcal_cameramodel_t* model =
-      mrcal_read_cameramodel_string(text.c_str(), static_cast<int>(text.size()));
+  mrcal_cameramodel_t* model = mrcal_read_cameramodel_string(text.c_str(), static_cast<int>(text.size()));
   if (model == nullptr) {
     ThrowInputError(path.string(), "",
                     "not a valid mrcal .cameramodel (libmrcal could not parse "
@@ -56,14 +55,12 @@ Camera Camera::FromFile(const std::filesystem::path& path) {
   const int w = static_cast<int>(model->imagersize[0]);
   const int h = static_cast<int>(model->imagersize[1]);
   mrcal_free_cameramodel(&model);
-  return FromParameters(path.stem().string(), name_buf, std::move(intrinsics),
-                        rt, w, h, path.string());
+  return FromParameters(path.stem().string(), name_buf, std::move(intrinsics), rt, w, h, path.string());
 }
 
-Camera Camera::FromParameters(std::string name, const std::string& lensmodel,
-                              std::vector<double> intrinsics,
-                              const std::array<double, 6>& rt, int width,
-                              int height, const std::string& source) {
+Camera Camera::FromParameters(std::string name, const std::string& lensmodel, std::vector<double> intrinsics,
+                              const std::array<double, 6>& rt, int width, int height,
+                              const std::string& source) {
   Camera cam;
   cam.name_ = std::move(name);
   cam.lensmodel_ = lensmodel;
@@ -81,8 +78,8 @@ Camera Camera::FromParameters(std::string name, const std::string& lensmodel,
   const int n = mrcal_lensmodel_num_params(&lens);
   if (static_cast<int>(cam.intrinsics_.size()) != n) {
     ThrowInputError(where, "intrinsics",
-                    "expected " + std::to_string(n) + " values for " + lensmodel +
-                        ", got " + std::to_string(cam.intrinsics_.size()));
+                    "expected " + std::to_string(n) + " values for " + lensmodel + ", got " +
+                        std::to_string(cam.intrinsics_.size()));
   }
   for (size_t i = 0; i < cam.intrinsics_.size(); ++i) {
     if (!std::isfinite(cam.intrinsics_[i])) {
@@ -122,9 +119,7 @@ void Camera::WriteFile(const std::filesystem::path& path) const {
   });
 }
 
-Eigen::Vector3d Camera::CamFromWorld(const Eigen::Vector3d& p) const {
-  return R_ * p + t_;
-}
+Eigen::Vector3d Camera::CamFromWorld(const Eigen::Vector3d& p) const { return R_ * p + t_; }
 
 Eigen::Vector3d Camera::CenterInWorld() const { return -R_.transpose() * t_; }
 
@@ -137,8 +132,8 @@ bool Camera::Project(const Eigen::Vector3d& point_in_world, Eigen::Vector2d* q,
   p.z = pc.z();
   mrcal_point2_t out;
   mrcal_point3_t grad[2];
-  if (!mrcal_project(&out, dq_dp ? grad : nullptr, nullptr, &p, 1,
-                     &Lens(lensmodel_storage_), intrinsics_.data())) {
+  if (!mrcal_project(&out, dq_dp ? grad : nullptr, nullptr, &p, 1, &Lens(lensmodel_storage_),
+                     intrinsics_.data())) {
     return false;
   }
   (*q) << out.x, out.y;

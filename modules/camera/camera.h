@@ -29,10 +29,8 @@ class Camera {
   // Builds a camera from its parameters (as the plugin ABI carries them).
   // `lensmodel` is an mrcal name such as "LENSMODEL_OPENCV8". Validates like
   // FromFile; `source` names where the values came from in error messages.
-  static Camera FromParameters(std::string name, const std::string& lensmodel,
-                               std::vector<double> intrinsics,
-                               const std::array<double, 6>& rt_cam_from_world,
-                               int width, int height,
+  static Camera FromParameters(std::string name, const std::string& lensmodel, std::vector<double> intrinsics,
+                               const std::array<double, 6>& rt_cam_from_world, int width, int height,
                                const std::string& source = "");
 
   // Writes an mrcal .cameramodel file (atomically, through libmrcal).

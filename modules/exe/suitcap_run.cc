@@ -67,8 +67,11 @@ int main(int argc, char** argv) {
       return 0;
     }
     std::string missing;
-    for (auto [name, value] : {std::pair{"--config", &config}, {"--rig", &rig}, {"--suit", &suit},
-                               {"--images", &images}, {"--out", &out}}) {
+    for (auto [name, value] : {std::pair{"--config", &config},
+                               {"--rig", &rig},
+                               {"--suit", &suit},
+                               {"--images", &images},
+                               {"--out", &out}}) {
       if (value->empty()) missing += std::string(missing.empty() ? "" : ", ") + name;
     }
     if (!missing.empty()) {
@@ -85,11 +88,12 @@ int main(int argc, char** argv) {
     const suitcap::Pipeline pipeline(cfg, registry);
     const suitcap::Capture capture = suitcap::Capture::Open(rig, suit, images, allow_missing);
     if (!quiet) {
-      std::fprintf(stderr, "suitcap-run: %zu cameras, %zu frames, suit '%s' (%d corners, %zu codes); %s / %s / %s / %s\n",
-                   capture.rig().size(), capture.frames().size(), capture.suit().name().c_str(),
-                   capture.suit().num_corners(), capture.suit().codes().size(),
-                   cfg.corner_detector.plugin.c_str(), cfg.quad_classifier.plugin.c_str(),
-                   cfg.triangulator.plugin.c_str(), cfg.inpainter.plugin.c_str());
+      std::fprintf(
+          stderr,
+          "suitcap-run: %zu cameras, %zu frames, suit '%s' (%d corners, %zu codes); %s / %s / %s / %s\n",
+          capture.rig().size(), capture.frames().size(), capture.suit().name().c_str(),
+          capture.suit().num_corners(), capture.suit().codes().size(), cfg.corner_detector.plugin.c_str(),
+          cfg.quad_classifier.plugin.c_str(), cfg.triangulator.plugin.c_str(), cfg.inpainter.plugin.c_str());
     }
     suitcap::RunOptions ro;
     ro.out_dir = out;
@@ -97,11 +101,12 @@ int main(int argc, char** argv) {
     ro.overwrite = overwrite;
     ro.quiet = quiet;
     const suitcap::RunSummary s = suitcap::RunCapture(pipeline, capture, ro);
-    std::printf("suitcap-run: %d images (%d reused), %d frames: %lld corners, %lld candidate quads, "
-                "%lld accepted, %lld labels, %lld 3D points in %.1f s\n",
-                s.images, s.reused_images, s.frames, static_cast<long long>(s.corners),
-                static_cast<long long>(s.candidates), static_cast<long long>(s.accepted_quads),
-                static_cast<long long>(s.labels), static_cast<long long>(s.points), s.seconds);
+    std::printf(
+        "suitcap-run: %d images (%d reused), %d frames: %lld corners, %lld candidate quads, "
+        "%lld accepted, %lld labels, %lld 3D points in %.1f s\n",
+        s.images, s.reused_images, s.frames, static_cast<long long>(s.corners),
+        static_cast<long long>(s.candidates), static_cast<long long>(s.accepted_quads),
+        static_cast<long long>(s.labels), static_cast<long long>(s.points), s.seconds);
     std::printf("suitcap-run: results in %s (summary.json, trajectories.c3d, frames/, images/, overlays/)\n",
                 out.c_str());
     return 0;

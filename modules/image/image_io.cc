@@ -27,8 +27,7 @@ bool ImageReadOptions::Check(std::string* error) const {
   return false;
 }
 
-cv::Mat ToGrey8(const cv::Mat& image, const ImageReadOptions& options,
-                const std::string& source) {
+cv::Mat ToGrey8(const cv::Mat& image, const ImageReadOptions& options, const std::string& source) {
   if (image.empty()) ThrowInputError(source, "", "empty image");
   if (image.depth() != CV_8U && image.depth() != CV_16U) {
     ThrowInputError(source, "", "unsupported sample type (expected 8- or 16-bit integers)");
@@ -37,8 +36,8 @@ cv::Mat ToGrey8(const cv::Mat& image, const ImageReadOptions& options,
   if (options.bayer != "none") {
     if (image.channels() != 1) {
       ThrowInputError(source, "image.bayer",
-                      "Bayer demosaic requested but the image has " +
-                          std::to_string(image.channels()) + " channels (expected a raw mosaic)");
+                      "Bayer demosaic requested but the image has " + std::to_string(image.channels()) +
+                          " channels (expected a raw mosaic)");
     }
     cv::demosaicing(image, grey, BayerCode(options.bayer));
   } else if (image.channels() == 1) {
@@ -58,8 +57,7 @@ cv::Mat ToGrey8(const cv::Mat& image, const ImageReadOptions& options,
   return grey.isContinuous() ? grey : grey.clone();
 }
 
-cv::Mat ReadGreyImage(const std::filesystem::path& path,
-                      const ImageReadOptions& options) {
+cv::Mat ReadGreyImage(const std::filesystem::path& path, const ImageReadOptions& options) {
   if (!std::filesystem::exists(path)) ThrowInputError(path.string(), "", "image not found");
   cv::Mat raw = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
   if (raw.empty()) {

@@ -24,12 +24,10 @@ struct ImageReadOptions {
 // Loads `path` as an 8-bit grey image. 16-bit samples are scaled by 255/65535.
 // Throws Error naming the file for a missing, undecodable or empty image, or a
 // colour image declared as Bayer raw.
-cv::Mat ReadGreyImage(const std::filesystem::path& path,
-                      const ImageReadOptions& options = {});
+cv::Mat ReadGreyImage(const std::filesystem::path& path, const ImageReadOptions& options = {});
 
 // Converts an already-decoded image (any depth of 8/16 bits, 1/3/4 channels,
 // or a Bayer mosaic) to 8-bit grey. `source` names the image in errors.
-cv::Mat ToGrey8(const cv::Mat& image, const ImageReadOptions& options,
-                const std::string& source);
+cv::Mat ToGrey8(const cv::Mat& image, const ImageReadOptions& options, const std::string& source);
 
 }  // namespace suitcap

@@ -26,8 +26,7 @@ OptionBinder<LabelingOptions> LabelingOptions::Binder() {
 }
 
 LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 4>>& candidates,
-                            const std::vector<QuadResult>& accepted,
-                            const LabelingOptions& options) {
+                            const std::vector<QuadResult>& accepted, const LabelingOptions& options) {
   LabelingResult out;
   std::map<std::string, std::vector<AcceptedQuad>> by_code;
   for (const QuadResult& r : accepted) {

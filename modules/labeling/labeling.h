@@ -42,11 +42,11 @@ struct AcceptedQuad {
 };
 
 struct LabelingCounts {
-  int unknown_code = 0;        // quads whose code is not in the suit
-  int duplicate_code = 0;      // quads dropped because their code was read twice
+  int unknown_code = 0;           // quads whose code is not in the suit
+  int duplicate_code = 0;         // quads dropped because their code was read twice
   int conflicting_detection = 0;  // detections with disagreeing labels
-  int conflicting_id = 0;      // ids claimed by several detections
-  int confirmed = 0;           // labels given by two agreeing quads
+  int conflicting_id = 0;         // ids claimed by several detections
+  int confirmed = 0;              // labels given by two agreeing quads
 };
 
 struct LabelingResult {
@@ -55,9 +55,7 @@ struct LabelingResult {
   LabelingCounts counts;
 };
 
-LabelingResult LabelCorners(const Suit& suit,
-                            const std::vector<std::array<int, 4>>& candidates,
-                            const std::vector<QuadResult>& accepted,
-                            const LabelingOptions& options);
+LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 4>>& candidates,
+                            const std::vector<QuadResult>& accepted, const LabelingOptions& options);
 
 }  // namespace suitcap

@@ -56,9 +56,9 @@ Capture Capture::Open(const std::filesystem::path& rig_dir, const std::filesyste
       if (!std::regex_match(fn, m, re)) continue;
       const int frame = std::stoi(m[1].str());
       if (c.images_[k].count(frame)) {
-        ThrowInputError(e.path().string(), "", "frame " + std::to_string(frame) + " of camera " +
-                                                   c.rig_[k].name() + " matches two files (" +
-                                                   c.images_[k][frame].string() + ")");
+        ThrowInputError(e.path().string(), "",
+                        "frame " + std::to_string(frame) + " of camera " + c.rig_[k].name() +
+                            " matches two files (" + c.images_[k][frame].string() + ")");
       }
       c.images_[k][frame] = e.path();
       all_frames.insert(frame);
@@ -74,8 +74,9 @@ Capture Capture::Open(const std::filesystem::path& rig_dir, const std::filesyste
           char num[32];
           std::snprintf(num, sizeof(num), "%06d", f);
           expected = ReplaceAll(expected, "{frame}", num);
-          ThrowInputError(expected, "", "missing image: camera " + c.rig_[k].name() + " has no frame " +
-                                            std::to_string(f) + " (pass --allow-missing-images to skip it)");
+          ThrowInputError(expected, "",
+                          "missing image: camera " + c.rig_[k].name() + " has no frame " + std::to_string(f) +
+                              " (pass --allow-missing-images to skip it)");
         }
       }
     }

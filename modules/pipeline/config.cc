@@ -151,7 +151,8 @@ PipelineConfig PipelineConfig::FromYaml(const std::string& text, const std::stri
     if (sc.plugin.empty()) ThrowInputError(source, block + ".plugin", "missing plugin name");
   }
   c.image = ParseBlock(source, "image", c.raw["image"], ImageBinder());
-  c.candidate_quads = ParseBlock(source, "candidate_quads", c.raw["candidate_quads"], CandidateQuadOptions::Binder());
+  c.candidate_quads =
+      ParseBlock(source, "candidate_quads", c.raw["candidate_quads"], CandidateQuadOptions::Binder());
   c.labeling = ParseBlock(source, "labeling", c.raw["labeling"], LabelingOptions::Binder());
   c.run = ParseBlock(source, "run", c.raw["run"], RunSettings::Binder());
   return c;
@@ -159,17 +160,20 @@ PipelineConfig PipelineConfig::FromYaml(const std::string& text, const std::stri
 
 const StageConfig& PipelineConfig::stage(Stage s) const {
   switch (s) {
-    case Stage::kCornerDetector: return corner_detector;
-    case Stage::kQuadClassifier: return quad_classifier;
-    case Stage::kTriangulator: return triangulator;
-    case Stage::kInpainter: return inpainter;
+    case Stage::kCornerDetector:
+      return corner_detector;
+    case Stage::kQuadClassifier:
+      return quad_classifier;
+    case Stage::kTriangulator:
+      return triangulator;
+    case Stage::kInpainter:
+      return inpainter;
   }
   return corner_detector;
 }
 
 void PipelineConfig::CheckPlugins(const PluginRegistry& registry) const {
-  for (Stage s : {Stage::kCornerDetector, Stage::kQuadClassifier, Stage::kTriangulator,
-                  Stage::kInpainter}) {
+  for (Stage s : {Stage::kCornerDetector, Stage::kQuadClassifier, Stage::kTriangulator, Stage::kInpainter}) {
     const StageConfig& sc = stage(s);
     try {
       registry.Check(s, sc.plugin, sc.options);

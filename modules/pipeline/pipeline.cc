@@ -55,12 +55,11 @@ Pipeline::Pipeline(PipelineConfig config, const PluginRegistry& registry)
 
 Worker Pipeline::CreateWorker() const {
   Worker w;
-  w.corner_detector = registry_.CreateCornerDetector(config_.corner_detector.plugin,
-                                                     config_.corner_detector.options);
-  w.quad_classifier = registry_.CreateQuadClassifier(config_.quad_classifier.plugin,
-                                                     config_.quad_classifier.options);
-  w.triangulator =
-      registry_.CreateTriangulator(config_.triangulator.plugin, config_.triangulator.options);
+  w.corner_detector =
+      registry_.CreateCornerDetector(config_.corner_detector.plugin, config_.corner_detector.options);
+  w.quad_classifier =
+      registry_.CreateQuadClassifier(config_.quad_classifier.plugin, config_.quad_classifier.options);
+  w.triangulator = registry_.CreateTriangulator(config_.triangulator.plugin, config_.triangulator.options);
   return w;
 }
 
@@ -269,8 +268,8 @@ cv::Mat DrawOverlay(const cv::Mat& grey, const ImageResult& r) {
     cv::circle(bgr, poly[0], 3, cv::Scalar(255, 0, 255), -1, cv::LINE_AA);  // code's top-left
     cv::Point c(0, 0);
     for (const auto& p : poly) c += p;
-    cv::putText(bgr, q.code, c / 4 + cv::Point(-8, 5), cv::FONT_HERSHEY_SIMPLEX, 0.4,
-                cv::Scalar(0, 128, 255), 1, cv::LINE_AA);
+    cv::putText(bgr, q.code, c / 4 + cv::Point(-8, 5), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 128, 255),
+                1, cv::LINE_AA);
   }
   for (size_t i = 0; i < r.corners.size(); ++i) {
     const cv::Point p(cvRound(r.corners[i].x), cvRound(r.corners[i].y));
@@ -351,7 +350,8 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
         if (opt.resume && fs::exists(result_path)) {
           const std::string text = ReadFile(result_path);
           const json j = json::parse(text, nullptr, false);
-          if (!j.is_discarded() && j.value("config_hash", "") == hash && j.value("input_stamp", "") == stamp) {
+          if (!j.is_discarded() && j.value("config_hash", "") == hash &&
+              j.value("input_stamp", "") == stamp) {
             r = ImageResultFromJson(text, result_path.string());
             have = true;
             ++reused;
@@ -468,15 +468,15 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
   j["images"] = s.images;
   j["reused_images"] = s.reused_images;
   j["threads"] = threads;
-  j["counts"] = {{"corners", s.corners},
-                 {"candidates", s.candidates},
-                 {"accepted_quads", s.accepted_quads},
-                 {"labels", s.labels},
-                 {"points", s.points},
-                 {"suit_corners", suit.num_corners()}};
+  j["counts"] = {{"corners", s.corners}, {"candidates", s.candidates}, {"accepted_quads", s.accepted_quads},
+                 {"labels", s.labels},   {"points", s.points},         {"suit_corners", suit.num_corners()}};
   j["timings_ms"] = {
-      {"per_image_mean", {{"read", sums[0] / n}, {"corners", sums[1] / n}, {"quads", sums[2] / n},
-                          {"classify", sums[3] / n}, {"label", sums[4] / n}}},
+      {"per_image_mean",
+       {{"read", sums[0] / n},
+        {"corners", sums[1] / n},
+        {"quads", sums[2] / n},
+        {"classify", sums[3] / n},
+        {"label", sums[4] / n}}},
       {"per_image_total_median", per_image_ms.empty() ? 0.0 : per_image_ms[per_image_ms.size() / 2]},
       {"triangulate_per_frame_mean", tri_ms / std::max(1, s.frames)},
       {"inpaint", inpaint_ms},

@@ -21,17 +21,20 @@ constexpr const char* kManifestSuffix = ".suitcap-plugin.json";
 
 int32_t StageToC(Stage s) {
   switch (s) {
-    case Stage::kCornerDetector: return SUITCAP_STAGE_CORNER_DETECTOR;
-    case Stage::kQuadClassifier: return SUITCAP_STAGE_QUAD_CLASSIFIER;
-    case Stage::kTriangulator: return SUITCAP_STAGE_TRIANGULATOR;
-    case Stage::kInpainter: return SUITCAP_STAGE_INPAINTER;
+    case Stage::kCornerDetector:
+      return SUITCAP_STAGE_CORNER_DETECTOR;
+    case Stage::kQuadClassifier:
+      return SUITCAP_STAGE_QUAD_CLASSIFIER;
+    case Stage::kTriangulator:
+      return SUITCAP_STAGE_TRIANGULATOR;
+    case Stage::kInpainter:
+      return SUITCAP_STAGE_INPAINTER;
   }
   return 0;
 }
 
 bool StageFromC(int32_t c, Stage* s) {
-  for (Stage x : {Stage::kCornerDetector, Stage::kQuadClassifier, Stage::kTriangulator,
-                  Stage::kInpainter}) {
+  for (Stage x : {Stage::kCornerDetector, Stage::kQuadClassifier, Stage::kTriangulator, Stage::kInpainter}) {
     if (StageToC(x) == c) {
       *s = x;
       return true;
@@ -60,8 +63,7 @@ const suitcap_plugin_v1* InitTable(void* handle, const std::filesystem::path& li
   dlerror();
   void* sym = dlsym(handle, SUITCAP_PLUGIN_INIT_SYMBOL_V1);
   if (sym == nullptr) {
-    throw Error(lib.string() + ": not a suitcap plugin (no " SUITCAP_PLUGIN_INIT_SYMBOL_V1
-                               " entry point)");
+    throw Error(lib.string() + ": not a suitcap plugin (no " SUITCAP_PLUGIN_INIT_SYMBOL_V1 " entry point)");
   }
   auto init = reinterpret_cast<suitcap_plugin_init_v1_fn>(sym);
   const suitcap_plugin_v1* table = init(SUITCAP_PLUGIN_ABI_VERSION);
@@ -70,9 +72,8 @@ const suitcap_plugin_v1* InitTable(void* handle, const std::filesystem::path& li
                 std::to_string(SUITCAP_PLUGIN_ABI_VERSION) + " (rebuild it against this suitcap)");
   }
   if (table->abi_version != SUITCAP_PLUGIN_ABI_VERSION) {
-    throw Error(lib.string() + ": ABI mismatch: plugin built for ABI " +
-                std::to_string(table->abi_version) + ", host is ABI " +
-                std::to_string(SUITCAP_PLUGIN_ABI_VERSION));
+    throw Error(lib.string() + ": ABI mismatch: plugin built for ABI " + std::to_string(table->abi_version) +
+                ", host is ABI " + std::to_string(SUITCAP_PLUGIN_ABI_VERSION));
   }
   if (table->struct_size < sizeof(suitcap_plugin_v1)) {
     throw Error(lib.string() + ": plugin table too small (" + std::to_string(table->struct_size) +
@@ -111,10 +112,8 @@ PluginManifest FromTable(const suitcap_plugin_v1& t, const std::filesystem::path
   return m;
 }
 
-OptionType OptionTypeFromName(const std::string& s, const std::string& src,
-                              const std::string& field) {
-  for (OptionType t : {OptionType::kBool, OptionType::kInt, OptionType::kDouble,
-                       OptionType::kString}) {
+OptionType OptionTypeFromName(const std::string& s, const std::string& src, const std::string& field) {
+  for (OptionType t : {OptionType::kBool, OptionType::kInt, OptionType::kDouble, OptionType::kString}) {
     if (s == OptionTypeName(t)) return t;
   }
   ThrowInputError(src, field, "unknown option type '" + s + "'");
@@ -140,10 +139,8 @@ std::string ManifestToJson(const PluginManifest& m) {
   j["library"] = m.library.filename().string();
   j["options"] = json::array();
   for (const OptionDesc& o : m.options) {
-    j["options"].push_back({{"name", o.name},
-                            {"type", OptionTypeName(o.type)},
-                            {"default", o.default_value},
-                            {"help", o.help}});
+    j["options"].push_back(
+        {{"name", o.name}, {"type", OptionTypeName(o.type)}, {"default", o.default_value}, {"help", o.help}});
   }
   return j.dump(2) + "\n";
 }
@@ -201,8 +198,7 @@ PluginManifest DescribeLibrary(const std::filesystem::path& library) {
   return FromTable(*InitTable(handle, library), library);
 }
 
-std::vector<std::filesystem::path> PluginSearchPath(
-    const std::vector<std::filesystem::path>& explicit_dirs) {
+std::vector<std::filesystem::path> PluginSearchPath(const std::vector<std::filesystem::path>& explicit_dirs) {
   std::vector<std::filesystem::path> out = explicit_dirs;
   if (const char* env = std::getenv("SUITCAP_PLUGIN_PATH")) {
     std::string s = env;
@@ -229,8 +225,7 @@ PluginRegistry::PluginRegistry(std::vector<std::filesystem::path> search_path)
     for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
       const std::string fn = e.path().filename().string();
       if (fn.size() > std::strlen(kManifestSuffix) &&
-          fn.compare(fn.size() - std::strlen(kManifestSuffix), std::string::npos,
-                     kManifestSuffix) == 0) {
+          fn.compare(fn.size() - std::strlen(kManifestSuffix), std::string::npos, kManifestSuffix) == 0) {
         files.push_back(e.path());
       }
     }
@@ -253,9 +248,8 @@ const PluginManifest& PluginRegistry::Get(Stage stage, const std::string& name) 
   for (const auto& n : Names(stage)) available += (available.empty() ? "" : ", ") + n;
   std::string path;
   for (const auto& p : search_path_) path += (path.empty() ? "" : ":") + p.string();
-  throw Error(std::string("no ") + StageName(stage) + " plugin named '" + name +
-              "' (available: " + (available.empty() ? "none" : available) +
-              "; plugin search path: " + path + ")");
+  throw Error(std::string("no ") + StageName(stage) + " plugin named '" + name + "' (available: " +
+              (available.empty() ? "none" : available) + "; plugin search path: " + path + ")");
 }
 
 std::vector<std::string> PluginRegistry::Names(Stage stage) const {
@@ -270,8 +264,8 @@ std::shared_ptr<PluginRegistry::Library> PluginRegistry::Open(const PluginManife
   const std::string key = m.library.string();
   if (auto it = open_.find(key); it != open_.end()) return it->second;
   if (m.abi_version != SUITCAP_PLUGIN_ABI_VERSION) {
-    throw Error(Describe(m) + ": ABI mismatch: manifest " + m.manifest_path.string() +
-                " says ABI " + std::to_string(m.abi_version) + ", host is ABI " +
+    throw Error(Describe(m) + ": ABI mismatch: manifest " + m.manifest_path.string() + " says ABI " +
+                std::to_string(m.abi_version) + ", host is ABI " +
                 std::to_string(SUITCAP_PLUGIN_ABI_VERSION));
   }
   auto lib = std::make_shared<Library>();
@@ -300,13 +294,11 @@ using Library = PluginRegistry::Library;
 // Owns one plugin instance; destroys it through the plugin's own deleter.
 class Instance {
  public:
-  Instance(std::shared_ptr<Library> lib, const OptionValues& options)
-      : lib_(std::move(lib)) {
+  Instance(std::shared_ptr<Library> lib, const OptionValues& options) : lib_(std::move(lib)) {
     std::vector<suitcap_kv_v1> kv;
     for (const auto& [k, v] : options) kv.push_back({k.c_str(), v.c_str()});
     suitcap_error_v1 err{};
-    if (lib_->table->create(kv.data(), static_cast<int32_t>(kv.size()), &self_, &err) !=
-            SUITCAP_OK ||
+    if (lib_->table->create(kv.data(), static_cast<int32_t>(kv.size()), &self_, &err) != SUITCAP_OK ||
         self_ == nullptr) {
       throw Error(Describe(lib_->manifest) + ": " + err.message);
     }
@@ -331,8 +323,7 @@ class Instance {
 
 class CornerDetectorProxy : public CornerDetector {
  public:
-  CornerDetectorProxy(std::shared_ptr<Library> lib, const OptionValues& o)
-      : inst_(std::move(lib), o) {}
+  CornerDetectorProxy(std::shared_ptr<Library> lib, const OptionValues& o) : inst_(std::move(lib), o) {}
   std::vector<Corner> Detect(const cv::Mat& image) override {
     SUITCAP_CHECK(image.type() == CV_8UC1) << "corner detectors take 8-bit grey images";
     suitcap_image_v1 img{image.cols, image.rows, static_cast<int64_t>(image.step[0]), image.data};
@@ -355,8 +346,7 @@ class CornerDetectorProxy : public CornerDetector {
 
 class QuadClassifierProxy : public QuadClassifier {
  public:
-  QuadClassifierProxy(std::shared_ptr<Library> lib, const OptionValues& o)
-      : inst_(std::move(lib), o) {}
+  QuadClassifierProxy(std::shared_ptr<Library> lib, const OptionValues& o) : inst_(std::move(lib), o) {}
   std::vector<QuadResult> Classify(const QuadBatchView& batch) override {
     suitcap_quad_batch_v1 b{batch.count, batch.size, batch.pixels};
     std::vector<QuadResult> out;
@@ -370,10 +360,9 @@ class QuadClassifierProxy : public QuadClassifier {
       inst_.Fail(err);
     }
     for (const QuadResult& r : out) {
-      SUITCAP_CHECK(r.candidate >= 0 && r.candidate < batch.count && r.orientation >= 0 &&
-                    r.orientation < 4)
-          << "quad classifier returned candidate " << r.candidate << " orientation "
-          << r.orientation << " outside the batch of " << batch.count;
+      SUITCAP_CHECK(r.candidate >= 0 && r.candidate < batch.count && r.orientation >= 0 && r.orientation < 4)
+          << "quad classifier returned candidate " << r.candidate << " orientation " << r.orientation
+          << " outside the batch of " << batch.count;
     }
     return out;
   }
@@ -384,8 +373,7 @@ class QuadClassifierProxy : public QuadClassifier {
 
 class TriangulatorProxy : public Triangulator {
  public:
-  TriangulatorProxy(std::shared_ptr<Library> lib, const OptionValues& o)
-      : inst_(std::move(lib), o) {}
+  TriangulatorProxy(std::shared_ptr<Library> lib, const OptionValues& o) : inst_(std::move(lib), o) {}
   std::vector<Point3> Triangulate(const Rig& rig, const std::vector<Observation>& obs) override {
     const std::vector<suitcap_camera_v1> cams = RigToC(rig);
     std::vector<suitcap_observation_v1> o(obs.size());
@@ -412,8 +400,7 @@ class TriangulatorProxy : public Triangulator {
 
 class InpainterProxy : public Inpainter {
  public:
-  InpainterProxy(std::shared_ptr<Library> lib, const OptionValues& o)
-      : inst_(std::move(lib), o) {}
+  InpainterProxy(std::shared_ptr<Library> lib, const OptionValues& o) : inst_(std::move(lib), o) {}
   InpaintResult Inpaint(const InpaintInput& input) override {
     InpaintInputC c;
     InpaintInputToC(input, &c);
@@ -424,8 +411,8 @@ class InpainterProxy : public Inpainter {
     r.xyz.assign(3 * kn, std::nan(""));
     std::vector<uint8_t> state(kn, 0);
     suitcap_error_v1 err{};
-    if (inst_.api<suitcap_inpainter_api_v1>().inpaint(inst_.self(), &c.c, r.xyz.data(),
-                                                      state.data(), &err) != SUITCAP_OK) {
+    if (inst_.api<suitcap_inpainter_api_v1>().inpaint(inst_.self(), &c.c, r.xyz.data(), state.data(), &err) !=
+        SUITCAP_OK) {
       inst_.Fail(err);
     }
     r.state.resize(kn);
@@ -442,16 +429,16 @@ class InpainterProxy : public Inpainter {
 
 }  // namespace
 
-std::unique_ptr<CornerDetector> PluginRegistry::CreateCornerDetector(
-    const std::string& name, const OptionValues& options) const {
+std::unique_ptr<CornerDetector> PluginRegistry::CreateCornerDetector(const std::string& name,
+                                                                     const OptionValues& options) const {
   return std::make_unique<CornerDetectorProxy>(Open(Get(Stage::kCornerDetector, name)), options);
 }
-std::unique_ptr<QuadClassifier> PluginRegistry::CreateQuadClassifier(
-    const std::string& name, const OptionValues& options) const {
+std::unique_ptr<QuadClassifier> PluginRegistry::CreateQuadClassifier(const std::string& name,
+                                                                     const OptionValues& options) const {
   return std::make_unique<QuadClassifierProxy>(Open(Get(Stage::kQuadClassifier, name)), options);
 }
-std::unique_ptr<Triangulator> PluginRegistry::CreateTriangulator(
-    const std::string& name, const OptionValues& options) const {
+std::unique_ptr<Triangulator> PluginRegistry::CreateTriangulator(const std::string& name,
+                                                                 const OptionValues& options) const {
   return std::make_unique<TriangulatorProxy>(Open(Get(Stage::kTriangulator, name)), options);
 }
 std::unique_ptr<Inpainter> PluginRegistry::CreateInpainter(const std::string& name,
@@ -459,8 +446,7 @@ std::unique_ptr<Inpainter> PluginRegistry::CreateInpainter(const std::string& na
   return std::make_unique<InpainterProxy>(Open(Get(Stage::kInpainter, name)), options);
 }
 
-void PluginRegistry::Check(Stage stage, const std::string& name,
-                           const OptionValues& options) const {
+void PluginRegistry::Check(Stage stage, const std::string& name, const OptionValues& options) const {
   Instance(Open(Get(stage, name)), options);
 }
 

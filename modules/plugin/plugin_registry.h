@@ -34,7 +34,7 @@ struct PluginManifest {
   std::string version;
   std::string description;
   uint32_t abi_version = 0;
-  std::filesystem::path library;        // absolute path of the shared library
+  std::filesystem::path library;  // absolute path of the shared library
   std::vector<OptionDesc> options;
   std::filesystem::path manifest_path;  // where it was read from (empty if built)
 };
@@ -49,8 +49,7 @@ PluginManifest DescribeLibrary(const std::filesystem::path& library);
 
 // The default search path: $SUITCAP_PLUGIN_PATH then the directory installed
 // next to the running binary/module (see above), after `explicit_dirs`.
-std::vector<std::filesystem::path> PluginSearchPath(
-    const std::vector<std::filesystem::path>& explicit_dirs);
+std::vector<std::filesystem::path> PluginSearchPath(const std::vector<std::filesystem::path>& explicit_dirs);
 
 class PluginRegistry {
  public:
@@ -73,8 +72,7 @@ class PluginRegistry {
                                                        const OptionValues& options) const;
   std::unique_ptr<Triangulator> CreateTriangulator(const std::string& name,
                                                    const OptionValues& options) const;
-  std::unique_ptr<Inpainter> CreateInpainter(const std::string& name,
-                                             const OptionValues& options) const;
+  std::unique_ptr<Inpainter> CreateInpainter(const std::string& name, const OptionValues& options) const;
 
   // Creates and destroys an instance: the full validation of a config block.
   void Check(Stage stage, const std::string& name, const OptionValues& options) const;

@@ -2,9 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <numeric>
 #include <opencv2/imgproc.hpp>
-#include <map>
 #include <set>
 #include <unordered_map>
 
@@ -23,8 +23,7 @@ double Sample(const cv::Mat& g, double x, double y) {
   const double fx = x - x0, fy = y - y0;
   const uint8_t* r0 = g.ptr<uint8_t>(y0);
   const uint8_t* r1 = g.ptr<uint8_t>(y0 + 1);
-  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x0 + 1]) +
-         fy * ((1 - fx) * r1[x0] + fx * r1[x0 + 1]);
+  return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x0 + 1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x0 + 1]);
 }
 
 // Bilinear map of the unit square onto the quad (enough for coarse sampling;
@@ -49,16 +48,19 @@ bool CandidateQuadOptions::Check(std::string* error) const {
   if (!(max_parallelogram_error > 0 && max_parallelogram_error <= 1)) {
     return fail("'max_parallelogram_error': must be in (0, 1]");
   }
-  if (!(min_edge_px >= 0 && max_edge_px > min_edge_px)) return fail("'max_edge_px': must be > min_edge_px >= 0");
+  if (!(min_edge_px >= 0 && max_edge_px > min_edge_px))
+    return fail("'max_edge_px': must be > min_edge_px >= 0");
   if (!(max_edge_ratio >= 1)) return fail("'max_edge_ratio': must be >= 1");
-  if (!(min_area_px2 >= 0 && max_area_px2 > min_area_px2)) return fail("'max_area_px2': must be > min_area_px2 >= 0");
+  if (!(min_area_px2 >= 0 && max_area_px2 > min_area_px2))
+    return fail("'max_area_px2': must be > min_area_px2 >= 0");
   if (!(min_angle_deg >= 0 && max_angle_deg <= 180 && max_angle_deg > min_angle_deg)) {
     return fail("'max_angle_deg': need 0 <= min_angle_deg < max_angle_deg <= 180");
   }
   if (!(nms_fraction >= 0 && nms_fraction < 1)) return fail("'nms_fraction': must be in [0, 1)");
   if (contrast_outliers < 0 || contrast_outliers > 13) return fail("'contrast_outliers': must be in [0, 13]");
   if (!(ring_inset > 0 && ring_inset < 0.3)) return fail("'ring_inset': must be in (0, 0.3)");
-  if (rectified_inner < 8 || rectified_margin < 0) return fail("'rectified_inner': must be >= 8 (margin >= 0)");
+  if (rectified_inner < 8 || rectified_margin < 0)
+    return fail("'rectified_inner': must be >= 8 (margin >= 0)");
   return true;
 }
 
@@ -76,10 +78,14 @@ OptionBinder<CandidateQuadOptions> CandidateQuadOptions::Binder() {
       .Add("max_angle_deg", &O::max_angle_deg, "largest interior angle (deg)")
       .Add("min_inner_mean", &O::min_inner_mean, "least mean intensity inside the quad")
       .Add("max_inner_std", &O::max_inner_std, "largest intensity std inside the quad")
-      .Add("min_contrast", &O::min_contrast, "darkest inside-an-edge mean minus the brightest outside-an-edge mean")
-      .Add("nms_fraction", &O::nms_fraction, "suppress the weaker of two candidates differing in one corner closer than this (edge fractions); 0 = off")
+      .Add("min_contrast", &O::min_contrast,
+           "darkest inside-an-edge mean minus the brightest outside-an-edge mean")
+      .Add("nms_fraction", &O::nms_fraction,
+           "suppress the weaker of two candidates differing in one corner closer than this (edge fractions); "
+           "0 = off")
       .Add("check_corners", &O::check_corners, "require black outside both edges next to every corner")
-      .Add("contrast_outliers", &O::contrast_outliers, "samples of the 28 per ring ignored by the contrast test")
+      .Add("contrast_outliers", &O::contrast_outliers,
+           "samples of the 28 per ring ignored by the contrast test")
       .Add("ring_inset", &O::ring_inset, "where the inside-an-edge samples lie, as a fraction of the quad")
       .Add("rectified_inner", &O::rectified_inner, "rectified square size (paper: 64)")
       .Add("rectified_margin", &O::rectified_margin, "rectified margin (paper: 20)");
@@ -365,10 +371,18 @@ CandidateQuads GenerateCandidateQuads(const cv::Mat& grey, const std::vector<Cor
       // Orientation o puts candidate corner o at the top-left: rotate the
       // orientation-0 image counter-clockwise o times.
       switch (orient) {
-        case 0: r0.copyTo(dst); break;
-        case 1: cv::rotate(r0, dst, cv::ROTATE_90_COUNTERCLOCKWISE); break;
-        case 2: cv::rotate(r0, dst, cv::ROTATE_180); break;
-        case 3: cv::rotate(r0, dst, cv::ROTATE_90_CLOCKWISE); break;
+        case 0:
+          r0.copyTo(dst);
+          break;
+        case 1:
+          cv::rotate(r0, dst, cv::ROTATE_90_COUNTERCLOCKWISE);
+          break;
+        case 2:
+          cv::rotate(r0, dst, cv::ROTATE_180);
+          break;
+        case 3:
+          cv::rotate(r0, dst, cv::ROTATE_90_CLOCKWISE);
+          break;
       }
     }
   }

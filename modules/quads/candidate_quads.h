@@ -82,9 +82,7 @@ struct CandidateQuads {
   int size = 104;
   CandidateQuadCounts counts;
 
-  QuadBatchView view() const {
-    return QuadBatchView{static_cast<int>(corners.size()), size, pixels.data()};
-  }
+  QuadBatchView view() const { return QuadBatchView{static_cast<int>(corners.size()), size, pixels.data()}; }
 };
 
 CandidateQuads GenerateCandidateQuads(const cv::Mat& grey, const std::vector<Corner>& corners,

@@ -30,10 +30,9 @@ Rig RigFromC(const suitcap_camera_v1* cameras, int32_t n) {
     const suitcap_camera_v1& c = cameras[i];
     std::array<double, 6> rt;
     for (int k = 0; k < 6; ++k) rt[k] = c.rt_cam_from_world[k];
-    out.push_back(Camera::FromParameters(
-        c.name ? c.name : "", c.lensmodel ? c.lensmodel : "",
-        std::vector<double>(c.intrinsics, c.intrinsics + c.num_intrinsics), rt, c.width,
-        c.height));
+    out.push_back(Camera::FromParameters(c.name ? c.name : "", c.lensmodel ? c.lensmodel : "",
+                                         std::vector<double>(c.intrinsics, c.intrinsics + c.num_intrinsics),
+                                         rt, c.width, c.height));
   }
   return Rig(std::move(out));
 }
@@ -129,21 +128,19 @@ InpaintInput InpaintInputFromC(const suitcap_inpaint_input_v1& in) {
     out.points[lp.frame_index].push_back(p);
   }
   for (int32_t q = 0; q < in.num_quads; ++q) {
-    out.quads.push_back({in.quads[4 * q], in.quads[4 * q + 1], in.quads[4 * q + 2],
-                         in.quads[4 * q + 3]});
+    out.quads.push_back({in.quads[4 * q], in.quads[4 * q + 1], in.quads[4 * q + 2], in.quads[4 * q + 3]});
   }
   return out;
 }
 
-void InpaintResultToC(const InpaintResult& result, const InpaintInput& input, double* xyz,
-                      uint8_t* state) {
+void InpaintResultToC(const InpaintResult& result, const InpaintInput& input, double* xyz, uint8_t* state) {
   const size_t k = input.frame_numbers.size();
   const size_t n = static_cast<size_t>(input.num_vertices);
   SUITCAP_CHECK(static_cast<size_t>(result.num_frames) == k &&
-                static_cast<size_t>(result.num_vertices) == n &&
-                result.xyz.size() == 3 * k * n && result.state.size() == k * n)
-      << "inpainter returned " << result.num_frames << "x" << result.num_vertices
-      << " vertices, expected " << k << "x" << n;
+                static_cast<size_t>(result.num_vertices) == n && result.xyz.size() == 3 * k * n &&
+                result.state.size() == k * n)
+      << "inpainter returned " << result.num_frames << "x" << result.num_vertices << " vertices, expected "
+      << k << "x" << n;
   std::memcpy(xyz, result.xyz.data(), result.xyz.size() * sizeof(double));
   for (size_t i = 0; i < k * n; ++i) state[i] = static_cast<uint8_t>(result.state[i]);
 }

@@ -33,8 +33,7 @@ struct InpaintInputC {
 };
 void InpaintInputToC(const InpaintInput& input, InpaintInputC* out);
 InpaintInput InpaintInputFromC(const suitcap_inpaint_input_v1& in);
-void InpaintResultToC(const InpaintResult& result, const InpaintInput& input, double* xyz,
-                      uint8_t* state);
+void InpaintResultToC(const InpaintResult& result, const InpaintInput& input, double* xyz, uint8_t* state);
 
 suitcap_option_v1 OptionToC(const OptionDesc& d);  // borrows d's strings
 OptionDesc OptionFromC(const suitcap_option_v1& o);

@@ -68,7 +68,7 @@ typedef struct suitcap_kv_v1 {
 /* ---- corner_detector ---------------------------------------------------- */
 typedef struct suitcap_image_v1 {
   int32_t width, height;
-  int64_t stride; /* bytes between rows */
+  int64_t stride;      /* bytes between rows */
   const uint8_t* data; /* 8-bit grey */
 } suitcap_image_v1;
 
@@ -79,8 +79,8 @@ typedef struct suitcap_corner_v1 {
 typedef void (*suitcap_corner_sink_v1)(void* ctx, const suitcap_corner_v1* corners, int32_t n);
 
 typedef struct suitcap_corner_detector_api_v1 {
-  int32_t (*detect)(void* self, const suitcap_image_v1* image, void* sink_ctx,
-                    suitcap_corner_sink_v1 sink, suitcap_error_v1* error);
+  int32_t (*detect)(void* self, const suitcap_image_v1* image, void* sink_ctx, suitcap_corner_sink_v1 sink,
+                    suitcap_error_v1* error);
 } suitcap_corner_detector_api_v1;
 
 /* ---- quad_classifier ---------------------------------------------------- */
@@ -132,8 +132,8 @@ typedef void (*suitcap_point3_sink_v1)(void* ctx, const suitcap_point3_v1* point
 
 typedef struct suitcap_triangulator_api_v1 {
   int32_t (*triangulate)(void* self, const suitcap_camera_v1* cameras, int32_t num_cameras,
-                         const suitcap_observation_v1* observations, int32_t num_observations,
-                         void* sink_ctx, suitcap_point3_sink_v1 sink, suitcap_error_v1* error);
+                         const suitcap_observation_v1* observations, int32_t num_observations, void* sink_ctx,
+                         suitcap_point3_sink_v1 sink, suitcap_error_v1* error);
 } suitcap_triangulator_api_v1;
 
 /* ---- inpainter ---------------------------------------------------------- */
@@ -157,8 +157,8 @@ typedef struct suitcap_inpaint_input_v1 {
 typedef struct suitcap_inpainter_api_v1 {
   /* xyz_mm: 3 * num_frames * num_vertices, state: num_frames * num_vertices
    * (0 missing, 1 observed, 2 filled); both host-allocated. */
-  int32_t (*inpaint)(void* self, const suitcap_inpaint_input_v1* input, double* xyz_mm,
-                     uint8_t* state, suitcap_error_v1* error);
+  int32_t (*inpaint)(void* self, const suitcap_inpaint_input_v1* input, double* xyz_mm, uint8_t* state,
+                     suitcap_error_v1* error);
 } suitcap_inpainter_api_v1;
 
 /* ---- the plugin table --------------------------------------------------- */
@@ -173,8 +173,7 @@ typedef struct suitcap_plugin_v1 {
   const suitcap_option_v1* options;
   /* Validates options (unknown key, bad value, Options::Check) and creates an
    * instance. On failure returns SUITCAP_FAILED and fills `error`. */
-  int32_t (*create)(const suitcap_kv_v1* options, int32_t num_options, void** self,
-                    suitcap_error_v1* error);
+  int32_t (*create)(const suitcap_kv_v1* options, int32_t num_options, void** self, suitcap_error_v1* error);
   void (*destroy)(void* self);
   /* Points to the suitcap_<stage>_api_v1 matching `stage`. */
   const void* stage_api;

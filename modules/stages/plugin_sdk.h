@@ -54,8 +54,7 @@ int32_t Guard(suitcap_error_v1* error, Fn&& fn) {
 
 template <class Impl>
 struct Lifecycle {
-  static int32_t Create(const suitcap_kv_v1* kv, int32_t n, void** self,
-                        suitcap_error_v1* error) {
+  static int32_t Create(const suitcap_kv_v1* kv, int32_t n, void** self, suitcap_error_v1* error) {
     return Guard(error, [&] {
       OptionValues values;
       for (int32_t i = 0; i < n; ++i) values.emplace_back(kv[i].key, kv[i].value);
@@ -68,11 +67,10 @@ struct Lifecycle {
 
 template <class Impl>
 struct CornerDetectorAdapter {
-  static int32_t Detect(void* self, const suitcap_image_v1* image, void* ctx,
-                        suitcap_corner_sink_v1 sink, suitcap_error_v1* error) {
+  static int32_t Detect(void* self, const suitcap_image_v1* image, void* ctx, suitcap_corner_sink_v1 sink,
+                        suitcap_error_v1* error) {
     return Guard(error, [&] {
-      const cv::Mat view(image->height, image->width, CV_8UC1,
-                         const_cast<uint8_t*>(image->data),
+      const cv::Mat view(image->height, image->width, CV_8UC1, const_cast<uint8_t*>(image->data),
                          static_cast<size_t>(image->stride));
       const std::vector<Corner> corners = static_cast<Impl*>(self)->Detect(view);
       std::vector<suitcap_corner_v1> out(corners.size());
@@ -128,8 +126,8 @@ struct TriangulatorAdapter {
 
 template <class Impl>
 struct InpainterAdapter {
-  static int32_t Inpaint(void* self, const suitcap_inpaint_input_v1* in, double* xyz,
-                         uint8_t* state, suitcap_error_v1* error) {
+  static int32_t Inpaint(void* self, const suitcap_inpaint_input_v1* in, double* xyz, uint8_t* state,
+                         suitcap_error_v1* error) {
     return Guard(error, [&] {
       const InpaintInput input = InpaintInputFromC(*in);
       const InpaintResult result = static_cast<Impl*>(self)->Inpaint(input);
@@ -142,8 +140,7 @@ struct InpainterAdapter {
 
 // Builds the plugin's static table once.
 template <class Impl, class Adapter>
-const suitcap_plugin_v1* Table(const char* name, const char* version,
-                               const char* description) {
+const suitcap_plugin_v1* Table(const char* name, const char* version, const char* description) {
   static const std::vector<OptionDesc> descs = Impl::Binder().Describe();
   static const std::vector<suitcap_option_v1> options = [] {
     std::vector<suitcap_option_v1> out;
@@ -168,12 +165,10 @@ const suitcap_plugin_v1* Table(const char* name, const char* version,
 
 }  // namespace suitcap::sdk
 
-#define SUITCAP_DEFINE_PLUGIN_(ADAPTER, IMPL, NAME, VERSION, DESCRIPTION)           \
-  SUITCAP_PLUGIN_EXPORT const suitcap_plugin_v1* suitcap_plugin_init_v1(           \
-      uint32_t host_abi_version) {                                                 \
-    if (host_abi_version != SUITCAP_PLUGIN_ABI_VERSION) return nullptr;            \
-    return ::suitcap::sdk::Table<IMPL, ::suitcap::sdk::ADAPTER<IMPL>>(NAME, VERSION, \
-                                                                     DESCRIPTION); \
+#define SUITCAP_DEFINE_PLUGIN_(ADAPTER, IMPL, NAME, VERSION, DESCRIPTION)                            \
+  SUITCAP_PLUGIN_EXPORT const suitcap_plugin_v1* suitcap_plugin_init_v1(uint32_t host_abi_version) { \
+    if (host_abi_version != SUITCAP_PLUGIN_ABI_VERSION) return nullptr;                              \
+    return ::suitcap::sdk::Table<IMPL, ::suitcap::sdk::ADAPTER<IMPL>>(NAME, VERSION, DESCRIPTION);   \
   }
 
 #define SUITCAP_CORNER_DETECTOR_PLUGIN(IMPL, NAME, VERSION, DESCRIPTION) \

@@ -39,8 +39,7 @@ class Triangulator {
  public:
   virtual ~Triangulator() = default;
   // Observations may come in any order; at most one per (corner, camera).
-  virtual std::vector<Point3> Triangulate(
-      const Rig& rig, const std::vector<Observation>& observations) = 0;
+  virtual std::vector<Point3> Triangulate(const Rig& rig, const std::vector<Observation>& observations) = 0;
 };
 
 // Sequence of labeled 3D points -> complete vertex positions per frame.

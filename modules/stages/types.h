@@ -17,7 +17,7 @@ namespace suitcap {
 
 // The four stages that are plugins, with their config/manifest names.
 enum class Stage { kCornerDetector, kQuadClassifier, kTriangulator, kInpainter };
-const char* StageName(Stage stage);              // "corner_detector", ...
+const char* StageName(Stage stage);  // "corner_detector", ...
 bool StageFromName(const std::string& name, Stage* stage);
 
 // A detected corner: sub-pixel position and a detector-specific score
@@ -40,18 +40,18 @@ struct QuadBatchView {
   const uint8_t* pixels = nullptr;
 
   cv::Mat Image(int candidate, int orientation) const {
-    return cv::Mat(size, size, CV_8UC1,
-                   const_cast<uint8_t*>(pixels) +
-                       static_cast<size_t>(4 * candidate + orientation) * size * size);
+    return cv::Mat(
+        size, size, CV_8UC1,
+        const_cast<uint8_t*>(pixels) + static_cast<size_t>(4 * candidate + orientation) * size * size);
   }
 };
 
 // A candidate accepted by a quad classifier.
 struct QuadResult {
-  int candidate = -1;    // index into the batch
-  int orientation = 0;   // which orientation is upright (see QuadBatchView)
-  std::string code;      // the two characters read
-  double confidence = 0; // in [0, 1]
+  int candidate = -1;     // index into the batch
+  int orientation = 0;    // which orientation is upright (see QuadBatchView)
+  std::string code;       // the two characters read
+  double confidence = 0;  // in [0, 1]
 };
 
 // One labeled 2D corner in one camera of a frame.
@@ -65,18 +65,18 @@ struct Observation {
 struct Point3 {
   int corner_id = -1;
   Eigen::Vector3d xyz_mm = Eigen::Vector3d::Zero();
-  double mean_reproj_px = 0;           // over `cameras`
-  std::vector<int> cameras;            // cameras used (Rig indices)
-  std::vector<double> residuals_px;    // reprojection error per used camera
-  std::vector<int> rejected_cameras;   // cameras whose observation was an outlier
+  double mean_reproj_px = 0;          // over `cameras`
+  std::vector<int> cameras;           // cameras used (Rig indices)
+  std::vector<double> residuals_px;   // reprojection error per used camera
+  std::vector<int> rejected_cameras;  // cameras whose observation was an outlier
 };
 
 // What an inpainter gets: per frame of a sequence, the labeled points.
 struct InpaintInput {
-  int num_vertices = 0;                       // = the suit's corner count
-  std::vector<int> frame_numbers;             // K frames, in order
-  std::vector<std::vector<Point3>> points;    // K lists
-  std::vector<std::array<int, 4>> quads;      // suit squares (corner ids), for topology
+  int num_vertices = 0;                     // = the suit's corner count
+  std::vector<int> frame_numbers;           // K frames, in order
+  std::vector<std::vector<Point3>> points;  // K lists
+  std::vector<std::array<int, 4>> quads;    // suit squares (corner ids), for topology
 };
 
 enum class VertexState : uint8_t { kMissing = 0, kObserved = 1, kFilled = 2 };
@@ -85,8 +85,8 @@ enum class VertexState : uint8_t { kMissing = 0, kObserved = 1, kFilled = 2 };
 struct InpaintResult {
   int num_frames = 0;
   int num_vertices = 0;
-  std::vector<double> xyz;          // 3 * K * N
-  std::vector<VertexState> state;   // K * N
+  std::vector<double> xyz;         // 3 * K * N
+  std::vector<VertexState> state;  // K * N
 };
 
 }  // namespace suitcap

@@ -45,7 +45,8 @@ Suit Suit::FromJson(const std::string& text, const std::string& src) {
   }
   const int version = RequireInt(Require(doc, "version", src), src, "version");
   if (version != 1) {
-    ThrowInputError(src, "version", "unsupported version " + std::to_string(version) + " (this build reads 1)");
+    ThrowInputError(src, "version",
+                    "unsupported version " + std::to_string(version) + " (this build reads 1)");
   }
 
   Suit suit;
@@ -124,8 +125,9 @@ Suit Suit::FromJson(const std::string& text, const std::string& src) {
       const std::string fk = f + ".corners[" + std::to_string(k) + "]";
       sc.corners[k] = RequireInt(cs[k], src, fk);
       if (sc.corners[k] < 0 || sc.corners[k] >= suit.num_corners_) {
-        ThrowInputError(src, fk, "corner id " + std::to_string(sc.corners[k]) + " out of range [0, " +
-                                     std::to_string(suit.num_corners_) + ")");
+        ThrowInputError(src, fk,
+                        "corner id " + std::to_string(sc.corners[k]) + " out of range [0, " +
+                            std::to_string(suit.num_corners_) + ")");
       }
     }
     const std::set<int> distinct(sc.corners.begin(), sc.corners.end());
@@ -149,8 +151,9 @@ Suit Suit::FromJson(const std::string& text, const std::string& src) {
       bool share = false;
       for (int x : suit.codes_[a].corners)
         for (int y : suit.codes_[b].corners) share |= (x == y);
-      if (!share) ThrowInputError(src, f, "squares " + suit.codes_[a].code + " and " + suit.codes_[b].code +
-                                              " share no corner");
+      if (!share)
+        ThrowInputError(
+            src, f, "squares " + suit.codes_[a].code + " and " + suit.codes_[b].code + " share no corner");
       suit.adjacent_.push_back({a, b});
     }
   }

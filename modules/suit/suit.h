@@ -40,9 +40,7 @@ class Suit {
   const std::vector<std::array<int, 2>>& adjacent() const { return adjacent_; }
   double square_size_mm() const { return square_size_mm_; }
   // Rest positions (mm) if the file gives them for every corner.
-  const std::optional<std::vector<Eigen::Vector3d>>& rest_positions() const {
-    return rest_;
-  }
+  const std::optional<std::vector<Eigen::Vector3d>>& rest_positions() const { return rest_; }
 
   // Index of `code` in codes(), or -1 if the suit has no such code.
   int CodeIndex(const std::string& code) const;

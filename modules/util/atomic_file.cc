@@ -17,8 +17,7 @@ namespace {
 std::filesystem::path TempPathFor(const std::filesystem::path& path) {
   static std::atomic<unsigned> counter{0};
   return path.parent_path() /
-         (path.filename().string() + ".tmp." + std::to_string(::getpid()) +
-          "." + std::to_string(counter++));
+         (path.filename().string() + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter++));
 }
 
 void FsyncPath(const std::filesystem::path& p) {
@@ -39,8 +38,7 @@ void EnsureParent(const std::filesystem::path& path) {
 
 }  // namespace
 
-void WriteFileAtomic(const std::filesystem::path& path,
-                     std::string_view contents) {
+void WriteFileAtomic(const std::filesystem::path& path, std::string_view contents) {
   WriteFileAtomicWith(path, [&](const std::filesystem::path& tmp) {
     const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     if (fd < 0) ThrowInputError(tmp.string(), "", std::strerror(errno));
@@ -59,9 +57,8 @@ void WriteFileAtomic(const std::filesystem::path& path,
   });
 }
 
-void WriteFileAtomicWith(
-    const std::filesystem::path& path,
-    const std::function<void(const std::filesystem::path& tmp)>& writer) {
+void WriteFileAtomicWith(const std::filesystem::path& path,
+                         const std::function<void(const std::filesystem::path& tmp)>& writer) {
   EnsureParent(path);
   const auto tmp = TempPathFor(path);
   try {

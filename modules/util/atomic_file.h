@@ -17,15 +17,13 @@ namespace suitcap {
 
 // Writes `contents` to `path` atomically. Creates parent directories.
 // Throws Error naming the path on failure.
-void WriteFileAtomic(const std::filesystem::path& path,
-                     std::string_view contents);
+void WriteFileAtomic(const std::filesystem::path& path, std::string_view contents);
 
 // Calls writer(tmp_path) to produce the file at a temporary path (for
 // libraries such as ezc3d that write by file name), then renames it to `path`.
 // The temporary is removed if writer throws.
-void WriteFileAtomicWith(
-    const std::filesystem::path& path,
-    const std::function<void(const std::filesystem::path& tmp)>& writer);
+void WriteFileAtomicWith(const std::filesystem::path& path,
+                         const std::function<void(const std::filesystem::path& tmp)>& writer);
 
 // Reads a whole file; throws Error naming the path if it cannot.
 std::string ReadFile(const std::filesystem::path& path);

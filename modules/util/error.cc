@@ -2,8 +2,7 @@
 
 namespace suitcap {
 
-std::string FormatError(const std::string& file, const std::string& field,
-                        const std::string& message) {
+std::string FormatError(const std::string& file, const std::string& field, const std::string& message) {
   std::string out;
   if (!file.empty()) out += file + ": ";
   if (!field.empty()) out += field + ": ";
@@ -11,8 +10,7 @@ std::string FormatError(const std::string& file, const std::string& field,
   return out;
 }
 
-void ThrowInputError(const std::string& file, const std::string& field,
-                     const std::string& message) {
+void ThrowInputError(const std::string& file, const std::string& field, const std::string& message) {
   throw Error(FormatError(file, field, message));
 }
 

@@ -20,21 +20,19 @@ class Error : public std::runtime_error {
 };
 
 // Builds "<file>: <field>: <message>" (empty parts are left out).
-std::string FormatError(const std::string& file, const std::string& field,
-                        const std::string& message);
+std::string FormatError(const std::string& file, const std::string& field, const std::string& message);
 
 // Throws Error(FormatError(file, field, message)).
-[[noreturn]] void ThrowInputError(const std::string& file,
-                                  const std::string& field,
+[[noreturn]] void ThrowInputError(const std::string& file, const std::string& field,
                                   const std::string& message);
 
 }  // namespace suitcap
 
 // THROW_CHECK(cond) << "message": throws suitcap::Error when cond is false.
 // The streamed message is only built when the check fails.
-#define SUITCAP_CHECK(cond)                                              \
-  if (cond) {                                                            \
-  } else                                                                 \
+#define SUITCAP_CHECK(cond) \
+  if (cond) {               \
+  } else                    \
     ::suitcap::internal::ErrorThrower(__FILE__, __LINE__, #cond).stream()
 
 namespace suitcap::internal {

@@ -56,8 +56,7 @@ class OptionBinder {
     fields_.push_back({std::move(name), field, std::move(help)});
     return *this;
   }
-  OptionBinder& Add(std::string name, std::string Opts::*field,
-                    std::string help) {
+  OptionBinder& Add(std::string name, std::string Opts::*field, std::string help) {
     fields_.push_back({std::move(name), field, std::move(help)});
     return *this;
   }
@@ -104,8 +103,7 @@ class OptionBinder {
       if (field == nullptr) {
         std::string known;
         for (const Field& f : fields_) known += (known.empty() ? "" : ", ") + f.name;
-        throw Error("option '" + key + "': unknown option (known: " +
-                    (known.empty() ? "none" : known) + ")");
+        throw Error("option '" + key + "': unknown option (known: " + (known.empty() ? "none" : known) + ")");
       }
       std::visit(
           [&](auto member) {
@@ -126,8 +124,7 @@ class OptionBinder {
               v = text;
             }
             if (!ok) {
-              throw Error("option '" + key + "': expected " + expected +
-                          ", got '" + text + "'");
+              throw Error("option '" + key + "': expected " + expected + ", got '" + text + "'");
             }
           },
           field->member);
@@ -140,8 +137,7 @@ class OptionBinder {
  private:
   struct Field {
     std::string name;
-    std::variant<bool Opts::*, int Opts::*, double Opts::*, std::string Opts::*>
-        member;
+    std::variant<bool Opts::*, int Opts::*, double Opts::*, std::string Opts::*> member;
     std::string help;
   };
   const Field* Find(const std::string& key) const {

@@ -5,8 +5,7 @@
 
 namespace suitcap {
 
-Progress::Progress(std::string label, size_t total, bool quiet,
-                   double min_interval_s)
+Progress::Progress(std::string label, size_t total, bool quiet, double min_interval_s)
     : label_(std::move(label)),
       total_(total),
       quiet_(quiet),
@@ -14,8 +13,7 @@ Progress::Progress(std::string label, size_t total, bool quiet,
       start_(Clock::now()),
       last_print_(start_) {}
 
-std::string Progress::FormatLine(const std::string& label, size_t done,
-                                 size_t total, double elapsed_s) {
+std::string Progress::FormatLine(const std::string& label, size_t done, size_t total, double elapsed_s) {
   std::ostringstream s;
   s.setf(std::ios::fixed);
   s.precision(1);
@@ -45,8 +43,7 @@ void Progress::Finish() {
   if (finished_) return;
   finished_ = true;
   if (quiet_) return;
-  const double elapsed =
-      std::chrono::duration<double>(Clock::now() - start_).count();
+  const double elapsed = std::chrono::duration<double>(Clock::now() - start_).count();
   std::fprintf(stderr, "%s\n", FormatLine(label_, done_, total_, elapsed).c_str());
 }
 

@@ -15,8 +15,7 @@ namespace suitcap {
 class Progress {
  public:
   // total: number of work items; quiet: print nothing.
-  Progress(std::string label, size_t total, bool quiet = false,
-           double min_interval_s = 1.0);
+  Progress(std::string label, size_t total, bool quiet = false, double min_interval_s = 1.0);
   // Marks `n` more items done and maybe prints a line.
   void Advance(size_t n = 1);
   // Prints the final line (also called by the destructor if not yet done).
@@ -24,8 +23,7 @@ class Progress {
   ~Progress();
 
   // Formats one progress line (exposed for tests).
-  static std::string FormatLine(const std::string& label, size_t done,
-                                size_t total, double elapsed_s);
+  static std::string FormatLine(const std::string& label, size_t done, size_t total, double elapsed_s);
 
  private:
   using Clock = std::chrono::steady_clock;

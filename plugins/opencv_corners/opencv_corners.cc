@@ -73,7 +73,8 @@ class OpenCvCornerDetector : public CornerDetector {
         .Add("subpix_half_window", &Options::subpix_half_window, "cornerSubPix half window (px)")
         .Add("subpix_max_iterations", &Options::subpix_max_iterations, "cornerSubPix iterations")
         .Add("subpix_epsilon", &Options::subpix_epsilon, "cornerSubPix convergence (px)")
-        .Add("cluster_px", &Options::cluster_px, "paper A.1: drop the weaker of two corners closer than this (px)");
+        .Add("cluster_px", &Options::cluster_px,
+             "paper A.1: drop the weaker of two corners closer than this (px)");
     return b;
   }
 
@@ -124,7 +125,8 @@ class OpenCvCornerDetector : public CornerDetector {
     std::vector<Corner> out;
     out.reserve(kept.size());
     for (size_t i = 0; i < kept.size(); ++i) {
-      if (kept[i].x < 0 || kept[i].y < 0 || kept[i].x > image.cols - 1 || kept[i].y > image.rows - 1) continue;
+      if (kept[i].x < 0 || kept[i].y < 0 || kept[i].x > image.cols - 1 || kept[i].y > image.rows - 1)
+        continue;
       out.push_back({kept[i].x, kept[i].y, kept_scores[i]});
     }
     return out;
@@ -163,9 +165,8 @@ class OpenCvCornerDetector : public CornerDetector {
     }
   }
 
-  static void Cluster(const std::vector<cv::Point2f>& pts, const std::vector<float>& scores,
-                      double radius, cv::Size size, std::vector<cv::Point2f>* kept,
-                      std::vector<float>* kept_scores) {
+  static void Cluster(const std::vector<cv::Point2f>& pts, const std::vector<float>& scores, double radius,
+                      cv::Size size, std::vector<cv::Point2f>* kept, std::vector<float>* kept_scores) {
     struct P {
       float r;
       float x, y;

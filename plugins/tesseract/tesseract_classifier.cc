@@ -45,7 +45,7 @@ class TesseractClassifier : public QuadClassifier {
     double min_margin = 10;
     // Reject when the half-turned square also reads as a code with at least
     // this confidence (0..100; 100 = never reject).
-    double max_flipped_confidence = 30;
+    double max_flipped_confidence = 70;
     // Pixels trimmed off each side of the rectified inner square before OCR
     // (the blurred black neighbours bleed a few pixels in).
     int inset_px = 6;
@@ -68,7 +68,8 @@ class TesseractClassifier : public QuadClassifier {
       };
       if (alphabet.empty()) return fail("'alphabet': must not be empty");
       if (psm < 0 || psm > 13) return fail("'psm': must be a Tesseract page segmentation mode 0..13");
-      if (!(min_confidence >= 0 && min_confidence <= 100)) return fail("'min_confidence': must be in [0, 100]");
+      if (!(min_confidence >= 0 && min_confidence <= 100))
+        return fail("'min_confidence': must be in [0, 100]");
       if (!(min_margin >= 0 && min_margin <= 100)) return fail("'min_margin': must be in [0, 100]");
       if (!(max_flipped_confidence >= 0 && max_flipped_confidence <= 100)) {
         return fail("'max_flipped_confidence': must be in [0, 100]");
@@ -77,7 +78,8 @@ class TesseractClassifier : public QuadClassifier {
         return fail("'inset_px': must be in [0, rectified_inner / 2 - 4)");
       }
       if (!(scale >= 0.5 && scale <= 8)) return fail("'scale': must be in [0.5, 8]");
-      if (!(min_ink >= 0 && max_ink <= 1 && min_ink < max_ink)) return fail("'max_ink': need 0 <= min_ink < max_ink <= 1");
+      if (!(min_ink >= 0 && max_ink <= 1 && min_ink < max_ink))
+        return fail("'max_ink': need 0 <= min_ink < max_ink <= 1");
       return true;
     }
   };
@@ -103,14 +105,14 @@ class TesseractClassifier : public QuadClassifier {
   }
 
   explicit TesseractClassifier(const Options& o) : o_(o), api_(new tesseract::TessBaseAPI) {
-    std::vector<std::string> vars = {"load_system_dawg", "load_freq_dawg", "load_punc_dawg",
+    std::vector<std::string> vars = {"load_system_dawg", "load_freq_dawg",    "load_punc_dawg",
                                      "load_number_dawg", "load_unambig_dawg", "load_bigram_dawg"};
     std::vector<std::string> values(vars.size(), "0");
     const char* datapath = o_.tessdata.empty() ? nullptr : o_.tessdata.c_str();
-    if (api_->Init(datapath, o_.language.c_str(), tesseract::OEM_LSTM_ONLY, nullptr, 0, &vars,
-                   &values, false) != 0) {
-      throw Error("cannot initialise Tesseract for language '" + o_.language + "' (tessdata: " +
-                  (o_.tessdata.empty() ? std::string("default") : o_.tessdata) +
+    if (api_->Init(datapath, o_.language.c_str(), tesseract::OEM_LSTM_ONLY, nullptr, 0, &vars, &values,
+                   false) != 0) {
+      throw Error("cannot initialise Tesseract for language '" + o_.language +
+                  "' (tessdata: " + (o_.tessdata.empty() ? std::string("default") : o_.tessdata) +
                   "); install tesseract-ocr-" + o_.language);
     }
     api_->SetPageSegMode(static_cast<tesseract::PageSegMode>(o_.psm));
@@ -128,8 +130,7 @@ class TesseractClassifier : public QuadClassifier {
     }
     const int m = o_.rectified_margin + o_.inset_px;
     const cv::Rect crop(m, m, size - 2 * m, size - 2 * m);
-    const cv::Rect inner(o_.rectified_margin, o_.rectified_margin, o_.rectified_inner,
-                         o_.rectified_inner);
+    const cv::Rect inner(o_.rectified_margin, o_.rectified_margin, o_.rectified_inner, o_.rectified_inner);
     for (int i = 0; i < batch.count; ++i) {
       if (!HasInk(batch.Image(i, 0)(inner))) continue;
       Read best, second;

@@ -72,11 +72,14 @@ class PointTriangulator : public Triangulator {
     b.Add("min_cameras", &Options::min_cameras, "least cameras for a point");
 #ifdef SUITCAP_TRIANGULATOR_RANSAC
     b.Add("iqr_factor", &Options::iqr_factor, "paper: 1.5 x IQR outlier rule")
-        .Add("outlier_floor_px", &Options::outlier_floor_px, "an outlier camera's error is at least this (px)")
-        .Add("max_mean_reproj_px", &Options::max_mean_reproj_px, "paper: discard points above 1.5 px mean error")
+        .Add("outlier_floor_px", &Options::outlier_floor_px,
+             "an outlier camera's error is at least this (px)")
+        .Add("max_mean_reproj_px", &Options::max_mean_reproj_px,
+             "paper: discard points above 1.5 px mean error")
         .Add("max_iterations", &Options::max_iterations, "Ceres iterations");
 #else
-    b.Add("max_mean_reproj_px", &Options::max_mean_reproj_px, "discard points above this mean error (0: keep all)");
+    b.Add("max_mean_reproj_px", &Options::max_mean_reproj_px,
+          "discard points above this mean error (0: keep all)");
 #endif
     return b;
   }

@@ -24,7 +24,6 @@ import cv2
 import suitcap
 
 
-
 def _median_time(fn, repeats):
     times = []
     out = None
@@ -58,16 +57,23 @@ def main(argv=None) -> int:
     rows = [("opencv cornerHarris response (reference)", t_ref, None)]
     figures = {"image": [img.shape[1], img.shape[0]], "reference_harris_s": t_ref, "detectors": {}}
     for det in ["harris", "shitomasi"]:
-        p = core.Pipeline(a.config, [f"corner_detector.plugin={det}", "run.threads=1"],
-                          plugin_path=suitcap.plugin_dirs())
-        t_det, corners = _median_time(lambda: p.detect_corners(img), a.repeats)
-        t_all, r = _median_time(lambda: p.process_image(img, suit), max(1, a.repeats // 2))
+        p = core.Pipeline(
+            a.config, [f"corner_detector.plugin={det}", "run.threads=1"], plugin_path=suitcap.plugin_dirs()
+        )
+        t_det, corners = _median_time(lambda p=p: p.detect_corners(img), a.repeats)
+        t_all, r = _median_time(lambda p=p: p.process_image(img, suit), max(1, a.repeats // 2))
         rows.append((f"{det}: corners", t_det, len(corners)))
-        rows.append((f"{det}: whole 2D stage ({r['num_candidates']} candidates, {len(r['labels'])} labels)",
-                     t_all, None))
-        figures["detectors"][det] = {"corners_s": t_det, "corners": len(corners), "stage_2d_s": t_all,
-                                     "candidates": r["num_candidates"], "labels": len(r["labels"]),
-                                     "timings_ms": r["timings_ms"]}
+        rows.append(
+            (f"{det}: whole 2D stage ({r['num_candidates']} candidates, {len(r['labels'])} labels)", t_all, None)
+        )
+        figures["detectors"][det] = {
+            "corners_s": t_det,
+            "corners": len(corners),
+            "stage_2d_s": t_all,
+            "candidates": r["num_candidates"],
+            "labels": len(r["labels"]),
+            "timings_ms": r["timings_ms"],
+        }
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     figures["peak_rss_mb"] = peak_mb
     print(f"{'what':72s} {'median s':>9s} {'x ref':>7s}")

@@ -28,15 +28,15 @@ def _add_synth(p: argparse.ArgumentParser) -> None:
     q.add_argument("--cols", type=int, default=d["cols"], help="squares across incl. outer ring")
     q.add_argument("--rows", type=int, default=d["rows"], help="squares down incl. outer ring")
     q.add_argument("--square-mm", type=float, default=d["square_mm"])
-    q.add_argument("--bend-mm", type=float, default=d["bend_mm"],
-                   help="cylinder radius around the vertical axis; 0 = planar")
+    q.add_argument(
+        "--bend-mm", type=float, default=d["bend_mm"], help="cylinder radius around the vertical axis; 0 = planar"
+    )
     q.add_argument("--noise", type=float, default=d["noise"], help="sensor noise sigma, grey levels")
     q.add_argument("--blur", type=float, default=d["blur"], help="Gaussian defocus sigma, px")
     q.add_argument("--format", choices=sorted(P.FORMATS), default=d["format"])
     q.add_argument("--bayer", choices=P.BAYER_PATTERNS, default=d["bayer"])
     q.add_argument("--font", default=d["font"], help="TTF font for the codes")
-    q.add_argument("--supersample", type=int, default=d["supersample"],
-                   help="sub-pixel rays per axis (anti-aliasing)")
+    q.add_argument("--supersample", type=int, default=d["supersample"], help="sub-pixel rays per axis (anti-aliasing)")
     q.add_argument("--force", action="store_true", help="overwrite a non-empty output folder")
     q.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -48,17 +48,32 @@ def _run_synth(a: argparse.Namespace) -> int:
         raise SystemExit(f"unknown generator {a.generator}")
     try:
         s = P.generate(
-            a.out, seed=a.seed, force=a.force, progress=not a.quiet,
-            cameras=a.cameras, frames=a.frames, width=a.width, height=a.height,
-            cols=a.cols, rows=a.rows, square_mm=a.square_mm, bend_mm=a.bend_mm,
-            noise=a.noise, blur=a.blur, format=a.format, bayer=a.bayer, font=a.font,
+            a.out,
+            seed=a.seed,
+            force=a.force,
+            progress=not a.quiet,
+            cameras=a.cameras,
+            frames=a.frames,
+            width=a.width,
+            height=a.height,
+            cols=a.cols,
+            rows=a.rows,
+            square_mm=a.square_mm,
+            bend_mm=a.bend_mm,
+            noise=a.noise,
+            blur=a.blur,
+            format=a.format,
+            bayer=a.bayer,
+            font=a.font,
             supersample=a.supersample,
         )
     except FileExistsError as e:
         print(f"suitcap synth patch: {e}", file=sys.stderr)
         return 2
-    print(f"wrote {s['out_dir']}: {len(s['cameras'])} cameras x {len(s['frames'])} frames, "
-          f"{s['num_corners']} corners, {s['num_codes']} codes, {s['seconds']:.1f} s")
+    print(
+        f"wrote {s['out_dir']}: {len(s['cameras'])} cameras x {len(s['frames'])} frames, "
+        f"{s['num_corners']} corners, {s['num_codes']} codes, {s['seconds']:.1f} s"
+    )
     return 0
 
 

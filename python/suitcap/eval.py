@@ -11,8 +11,8 @@ import os
 
 import numpy as np
 
-MATCH_PX = 1.5        # 2D match / label / quad tolerance (pixels)
-WRONG_3D_MM = 10.0    # a 3D point whose id is off by more than this is wrong
+MATCH_PX = 1.5  # 2D match / label / quad tolerance (pixels)
+WRONG_3D_MM = 10.0  # a 3D point whose id is off by more than this is wrong
 
 
 # --------------------------------------------------------------------------
@@ -31,8 +31,7 @@ def _stats(x, pcts=(50, 95, 99)):
             if p != 50:
                 out[f"p{p}"] = None
         return out
-    out = {"n": int(x.size), "mean": float(x.mean()), "median": float(np.median(x)),
-           "max": float(x.max())}
+    out = {"n": int(x.size), "mean": float(x.mean()), "median": float(np.median(x)), "max": float(x.max())}
     for p in pcts:
         if p != 50:
             out[f"p{p}"] = float(np.percentile(x, p))
@@ -134,8 +133,13 @@ def eval_image(truth: dict, run: dict | None, tol=MATCH_PX) -> dict:
     n_vis = int(len(vis_ids))
     squares_by_code = {s["code"]: s for s in truth["squares"]}
     n_fv = sum(1 for s in truth["squares"] if s["fully_visible"])
-    res = {"camera": truth["camera"], "frame": truth["frame"], "missing": run is None,
-           "visible": n_vis, "fully_visible_squares": n_fv}
+    res = {
+        "camera": truth["camera"],
+        "frame": truth["frame"],
+        "missing": run is None,
+        "visible": n_vis,
+        "fully_visible_squares": n_fv,
+    }
     if run is None:
         run = {"corners": [], "quads": [], "labels": []}
 
@@ -147,13 +151,16 @@ def eval_image(truth: dict, run: dict | None, tol=MATCH_PX) -> dict:
     ignore_xy = np.array(truth.get("ignore_xy", []), dtype=np.float64).reshape(-1, 2)
     ignored = (~matched) & _near_any(det, ignore_xy, tol)
     tp = int(len(di))
-    res.update({
-        "detections": int(len(det)),
-        "tp": tp, "fn": n_vis - tp,
-        "fp": int(len(det) - tp - ignored.sum()),
-        "ignored": int(ignored.sum()),
-        "_loc_err": dist,
-    })
+    res.update(
+        {
+            "detections": int(len(det)),
+            "tp": tp,
+            "fn": n_vis - tp,
+            "fp": int(len(det) - tp - ignored.sum()),
+            "ignored": int(ignored.sum()),
+            "_loc_err": dist,
+        }
+    )
     # ---- labels ----
     n_correct, n_wrong, n_wrong_invis = 0, 0, 0
     correct_ids = set()
@@ -171,9 +178,15 @@ def eval_image(truth: dict, run: dict | None, tol=MATCH_PX) -> dict:
             n_wrong += 1
             if near:
                 n_wrong_invis += 1
-    res.update({"labels": len(run.get("labels", [])), "labels_correct": n_correct,
-                "labels_wrong": n_wrong, "labels_wrong_near_invisible_truth": n_wrong_invis,
-                "labeled_ids": len(correct_ids & set(vis_ids.tolist()))})
+    res.update(
+        {
+            "labels": len(run.get("labels", [])),
+            "labels_correct": n_correct,
+            "labels_wrong": n_wrong,
+            "labels_wrong_near_invisible_truth": n_wrong_invis,
+            "labeled_ids": len(correct_ids & set(vis_ids.tolist())),
+        }
+    )
     # ---- quads ----
     q_ok, q_bad = 0, 0
     codes_ok = set()
@@ -189,8 +202,9 @@ def eval_image(truth: dict, run: dict | None, tol=MATCH_PX) -> dict:
             codes_ok.add(q["code"])
         else:
             q_bad += 1
-    res.update({"quads": q_ok + q_bad, "quads_correct": q_ok, "quads_wrong": q_bad,
-                "quads_distinct_correct": len(codes_ok)})
+    res.update(
+        {"quads": q_ok + q_bad, "quads_correct": q_ok, "quads_wrong": q_bad, "quads_distinct_correct": len(codes_ok)}
+    )
     return res
 
 
@@ -217,13 +231,19 @@ def eval_frame(truth_frame: dict, run_frame: dict | None, vis_count: np.ndarray)
             correct_ids.add(pid)
     ids2 = {i for i in txyz if vis_count[i] >= 2}
     return {
-        "frame": truth_frame["frame"], "missing": run_frame is None,
-        "points": len(pts), "correct": len(errs), "wrong": wrong, "unknown_id": unknown,
+        "frame": truth_frame["frame"],
+        "missing": run_frame is None,
+        "points": len(pts),
+        "correct": len(errs),
+        "wrong": wrong,
+        "unknown_id": unknown,
         "visible_2plus": len(ids2),
         "covered_2plus": len(ids2 & correct_ids),
         "coverage_2plus": _ratio(len(ids2 & correct_ids), len(ids2)),
         "coverage_all": _ratio(len(correct_ids), n_all),
-        "_err": errs, "_n_all": n_all, "_n_cov_all": len(correct_ids),
+        "_err": errs,
+        "_n_all": n_all,
+        "_n_cov_all": len(correct_ids),
     }
 
 
@@ -255,30 +275,51 @@ def evaluate(capture_dir, run_dir, tol=MATCH_PX) -> dict:
     loc = np.concatenate([x["_loc_err"] for x in per_image]) if per_image else np.zeros(0)
     tp, fn, fp = S("tp", per_image), S("fn", per_image), S("fp", per_image)
     vis = S("visible", per_image)
-    corners = {"visible": vis, "detections": S("detections", per_image), "tp": tp, "fn": fn,
-               "fp": fp, "ignored": S("ignored", per_image),
-               "recall": _ratio(tp, tp + fn), "precision": _ratio(tp, tp + fp),
-               "loc_err_px": _stats(loc, (50, 99))}
-    labels = {"visible": vis, "labels": S("labels", per_image),
-              "correct": S("labels_correct", per_image), "wrong": S("labels_wrong", per_image),
-              "wrong_near_invisible_truth": S("labels_wrong_near_invisible_truth", per_image),
-              "labeled_ids": S("labeled_ids", per_image),
-              "labeled_fraction": _ratio(S("labeled_ids", per_image), vis)}
+    corners = {
+        "visible": vis,
+        "detections": S("detections", per_image),
+        "tp": tp,
+        "fn": fn,
+        "fp": fp,
+        "ignored": S("ignored", per_image),
+        "recall": _ratio(tp, tp + fn),
+        "precision": _ratio(tp, tp + fp),
+        "loc_err_px": _stats(loc, (50, 99)),
+    }
+    labels = {
+        "visible": vis,
+        "labels": S("labels", per_image),
+        "correct": S("labels_correct", per_image),
+        "wrong": S("labels_wrong", per_image),
+        "wrong_near_invisible_truth": S("labels_wrong_near_invisible_truth", per_image),
+        "labeled_ids": S("labeled_ids", per_image),
+        "labeled_fraction": _ratio(S("labeled_ids", per_image), vis),
+    }
     nfv = S("fully_visible_squares", per_image)
-    quads = {"accepted": S("quads", per_image), "correct": S("quads_correct", per_image),
-             "wrong": S("quads_wrong", per_image), "fully_visible_squares": nfv,
-             "distinct_correct": S("quads_distinct_correct", per_image),
-             "recall": _ratio(S("quads_distinct_correct", per_image), nfv)}
+    quads = {
+        "accepted": S("quads", per_image),
+        "correct": S("quads_correct", per_image),
+        "wrong": S("quads_wrong", per_image),
+        "fully_visible_squares": nfv,
+        "distinct_correct": S("quads_distinct_correct", per_image),
+        "recall": _ratio(S("quads_distinct_correct", per_image), nfv),
+    }
     err3 = np.array([e for x in per_frame for e in x["_err"]])
     v2 = S("visible_2plus", per_frame)
     c2 = S("covered_2plus", per_frame)
     nall = S("_n_all", per_frame)
     call = S("_n_cov_all", per_frame)
-    points = {"points": S("points", per_frame), "correct": S("correct", per_frame),
-              "wrong": S("wrong", per_frame), "unknown_id": S("unknown_id", per_frame),
-              "err_mm": _stats(err3, (50, 95)),
-              "visible_2plus": v2, "covered_2plus": c2, "coverage_2plus": _ratio(c2, v2),
-              "coverage_all": _ratio(call, nall)}
+    points = {
+        "points": S("points", per_frame),
+        "correct": S("correct", per_frame),
+        "wrong": S("wrong", per_frame),
+        "unknown_id": S("unknown_id", per_frame),
+        "err_mm": _stats(err3, (50, 95)),
+        "visible_2plus": v2,
+        "covered_2plus": c2,
+        "coverage_2plus": _ratio(c2, v2),
+        "coverage_all": _ratio(call, nall),
+    }
     clean = lambda d: {k: v for k, v in d.items() if not k.startswith("_")}  # noqa: E731
     pim = []
     for x in per_image:
@@ -293,13 +334,20 @@ def evaluate(capture_dir, run_dir, tol=MATCH_PX) -> dict:
         y["err_mm"] = _stats(x["_err"], (50, 95))
         pfr.append(y)
     return {
-        "format": "suitcap.eval", "version": 1,
-        "capture": capture_dir, "run": run_dir,
-        "match_px": tol, "wrong_3d_mm": WRONG_3D_MM,
+        "format": "suitcap.eval",
+        "version": 1,
+        "capture": capture_dir,
+        "run": run_dir,
+        "match_px": tol,
+        "wrong_3d_mm": WRONG_3D_MM,
         "missing_images": [f"{x['camera']}/{x['frame']:06d}" for x in per_image if x["missing"]],
         "missing_frames": [x["frame"] for x in per_frame if x["missing"]],
-        "corners": corners, "labels": labels, "quads": quads, "points3d": points,
-        "per_image": pim, "per_frame": pfr,
+        "corners": corners,
+        "labels": labels,
+        "quads": quads,
+        "points3d": points,
+        "per_image": pim,
+        "per_frame": pfr,
     }
 
 
@@ -324,14 +372,14 @@ def format_table(r: dict) -> str:
         f"recall {_f(q['recall'])} of {q['fully_visible_squares']} fully visible",
         f"{'3D':<9} points {p['points']:>5}  correct {p['correct']:>5}  wrong(>{WRONG_3D_MM:g}mm) "
         f"{p['wrong']:>4}  coverage(>=2 views) {_f(p['coverage_2plus'])}  all {_f(p['coverage_all'])}",
-        f"{'':<9} err mm  mean {_f(e3['mean'])}  median {_f(e3['median'])}  "
-        f"p95 {_f(e3['p95'])}  max {_f(e3['max'])}",
+        f"{'':<9} err mm  mean {_f(e3['mean'])}  median {_f(e3['median'])}  p95 {_f(e3['p95'])}  max {_f(e3['max'])}",
     ]
     return "\n".join(lines)
 
 
 def write_json_atomic(path, obj) -> None:
     from .synth.cameramodel import atomic_write_bytes
+
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     atomic_write_bytes(path, (json.dumps(obj, indent=1) + "\n").encode("utf-8"))

@@ -6,15 +6,14 @@ import shutil
 
 import numpy as np
 import pytest
-
 from suitcap import cli
 from suitcap import eval as E
 
-N_FP = 5          # false detections per image (far from everything)
-N_WRONG_LAB = 3   # wrong labels per image
-DROP_EVERY = 10   # every 10th visible corner is not detected
-N_DROP_3D = 5     # points missing per frame
-N_WRONG_3D = 3    # points with a wrong id per frame
+N_FP = 5  # false detections per image (far from everything)
+N_WRONG_LAB = 3  # wrong labels per image
+DROP_EVERY = 10  # every 10th visible corner is not detected
+N_DROP_3D = 5  # points missing per frame
+N_WRONG_3D = 3  # points with a wrong id per frame
 SIG_PX = 0.3
 SIG_MM = 0.5
 
@@ -34,9 +33,24 @@ def build_fake_run(cap_dir, run_dir, seed=0):
     """Pipeline-shaped output derived from the truth; returns the expected numbers."""
     rng = np.random.default_rng(seed)
     cap = _load(os.path.join(cap_dir, "capture.json"))
-    suit = _load(os.path.join(cap_dir, "suit.json"))
-    exp = dict(tp=0, fn=0, fp=0, ignored=0, visible=0, loc=[], lab_ok=0, lab_wrong=0,
-               lab_ids=0, q_ok=0, q_bad=0, fv=0, err3=[], wrong3=0, pts=0, n_all=0)
+    exp = dict(
+        tp=0,
+        fn=0,
+        fp=0,
+        ignored=0,
+        visible=0,
+        loc=[],
+        lab_ok=0,
+        lab_wrong=0,
+        lab_ids=0,
+        q_ok=0,
+        q_bad=0,
+        fv=0,
+        err3=[],
+        wrong3=0,
+        pts=0,
+        n_all=0,
+    )
     for f in cap["frames"]:
         for cam in cap["cameras"]:
             t = _load(os.path.join(cap_dir, "truth", "images", cam, f"{f:06d}.json"))
@@ -77,19 +91,31 @@ def build_fake_run(cap_dir, run_dir, seed=0):
             for s in t["squares"]:
                 exp["fv"] += int(s["fully_visible"])
                 if all(i in det_of for i in s["corners"]):
-                    quads.append({"code": s["code"], "corners": [det_of[i] for i in s["corners"]],
-                                  "confidence": 0.99})
+                    quads.append({"code": s["code"], "corners": [det_of[i] for i in s["corners"]], "confidence": 0.99})
             exp["q_ok"] += len(quads)
             exp["q_ok_distinct"] = exp.get("q_ok_distinct", 0) + len(quads)
             q0 = quads[0]
-            quads.append({"code": q0["code"], "corners": q0["corners"][1:] + q0["corners"][:1],
-                          "confidence": 0.5})   # rotated corner order
-            quads.append({"code": quads[1]["code"], "corners": q0["corners"],
-                          "confidence": 0.5})   # wrong code for these corners
+            quads.append(
+                {"code": q0["code"], "corners": q0["corners"][1:] + q0["corners"][:1], "confidence": 0.5}
+            )  # rotated corner order
+            quads.append(
+                {"code": quads[1]["code"], "corners": q0["corners"], "confidence": 0.5}
+            )  # wrong code for these corners
             exp["q_bad"] += 2
-            _dump(os.path.join(run_dir, "images", cam, f"{f:06d}.json"), {
-                "camera": cam, "frame": f, "width": W, "height": H, "corners": corners,
-                "quads": quads, "labels": labels, "counts": {}, "timings_ms": {}})
+            _dump(
+                os.path.join(run_dir, "images", cam, f"{f:06d}.json"),
+                {
+                    "camera": cam,
+                    "frame": f,
+                    "width": W,
+                    "height": H,
+                    "corners": corners,
+                    "quads": quads,
+                    "labels": labels,
+                    "counts": {},
+                    "timings_ms": {},
+                },
+            )
         tf = _load(os.path.join(cap_dir, "truth", "frames", f"{f:06d}.json"))
         n = len(tf["corners"])
         exp["n_all"] += n
@@ -100,8 +126,15 @@ def build_fake_run(cap_dir, run_dir, seed=0):
                 continue
             off = rng.normal(0, SIG_MM, 3)
             off *= min(1.0, 3.0 / np.linalg.norm(off))  # keep < 10 mm
-            pts.append({"id": c["id"], "xyz_mm": list(np.add(c["xyz_mm"], off)),
-                        "mean_reproj_px": 0.2, "cameras": cap["cameras"], "rejected_cameras": []})
+            pts.append(
+                {
+                    "id": c["id"],
+                    "xyz_mm": list(np.add(c["xyz_mm"], off)),
+                    "mean_reproj_px": 0.2,
+                    "cameras": cap["cameras"],
+                    "rejected_cameras": [],
+                }
+            )
             errs.append(float(np.linalg.norm(off)))
         for w in range(N_WRONG_3D):  # a wrong id: the point is 50 mm away from its truth
             k = 3 + 11 * w
@@ -126,8 +159,7 @@ def test_corner_metrics(fake):
     cap, run, exp = fake
     r = E.evaluate(cap, run)
     c = r["corners"]
-    assert (c["tp"], c["fn"], c["fp"], c["ignored"]) == (exp["tp"], exp["fn"], exp["fp"],
-                                                         exp["ignored"])
+    assert (c["tp"], c["fn"], c["fp"], c["ignored"]) == (exp["tp"], exp["fn"], exp["fp"], exp["ignored"])
     assert c["visible"] == exp["visible"] == exp["tp"] + exp["fn"]
     assert c["recall"] == pytest.approx(exp["tp"] / exp["visible"])
     assert c["precision"] == pytest.approx(exp["tp"] / (exp["tp"] + exp["fp"]))
@@ -196,10 +228,14 @@ def test_perfect_run_is_perfect(clean_capture, tmp_path):
         for cam in cap["cameras"]:
             t = _load(os.path.join(clean_capture, "truth", "images", cam, f"{f:06d}.json"))
             corners = [[*c["xy"], 1.0] for c in t["corners"]]
-            _dump(str(run / "images" / cam / f"{f:06d}.json"), {
-                "corners": corners, "labels": [[i, c["id"]] for i, c in enumerate(t["corners"])],
-                "quads": [{"code": s["code"], "corners": s["corners"], "confidence": 1.0}
-                          for s in t["squares"]]})
+            _dump(
+                str(run / "images" / cam / f"{f:06d}.json"),
+                {
+                    "corners": corners,
+                    "labels": [[i, c["id"]] for i, c in enumerate(t["corners"])],
+                    "quads": [{"code": s["code"], "corners": s["corners"], "confidence": 1.0} for s in t["squares"]],
+                },
+            )
         tf = _load(os.path.join(clean_capture, "truth", "frames", f"{f:06d}.json"))
         _dump(str(run / "frames" / f"{f:06d}.json"), {"frame": f, "points": tf["corners"]})
     r = E.evaluate(clean_capture, run)
@@ -213,8 +249,7 @@ def test_perfect_run_is_perfect(clean_capture, tmp_path):
 def test_match_points_greedy_one_to_one():
     rng = np.random.default_rng(3)
     truth = rng.uniform(0, 4000, size=(10000, 2))
-    det = np.concatenate([truth[:9000] + rng.normal(0, 0.3, (9000, 2)),
-                          rng.uniform(0, 4000, size=(3000, 2))])
+    det = np.concatenate([truth[:9000] + rng.normal(0, 0.3, (9000, 2)), rng.uniform(0, 4000, size=(3000, 2))])
     di, tj, d = E.match_points(det, truth, 1.5)
     assert len(set(di.tolist())) == len(di) and len(set(tj.tolist())) == len(tj)
     assert d.max() <= 1.5 and np.allclose(d, np.linalg.norm(det[di] - truth[tj], axis=1))
@@ -223,7 +258,8 @@ def test_match_points_greedy_one_to_one():
     a, b = rng.uniform(-50, 50, (800, 2)), rng.uniform(-50, 50, (700, 2))
     i, j, _ = E.candidate_pairs(a, b, 1.5)
     bi, bj = np.nonzero(np.linalg.norm(a[:, None] - b[None], axis=2) <= 1.5)
-    assert set(zip(i.tolist(), j.tolist())) == set(zip(bi.tolist(), bj.tolist())) and len(bi) > 100
+    assert set(zip(i.tolist(), j.tolist(), strict=True)) == set(zip(bi.tolist(), bj.tolist(), strict=True))
+    assert len(bi) > 100
     # tiny case where greedy-by-distance matters: one truth, two candidates
     di, tj, d = E.match_points([[0.0, 1.0], [0.0, 0.2]], [[0.0, 0.0]], 1.5)
     assert di.tolist() == [1] and tj.tolist() == [0] and d[0] == pytest.approx(0.2)

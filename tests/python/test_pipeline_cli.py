@@ -10,7 +10,6 @@ Bounds come from measured runs (docs/results.md): the Shi-Tomasi config labels
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -18,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 import suitcap
 from suitcap.eval import evaluate
 from suitcap.synth.patch import generate
@@ -37,8 +35,21 @@ def suitcap_run(*args, check=True):
 
 def run_capture(cap: Path, out: Path, *extra, config="classic-shitomasi.yaml", check=True):
     ext = json.loads((cap / "capture.json").read_text())["image_pattern"]
-    return suitcap_run("--config", CONFIGS / config, "--rig", cap / "rig", "--suit", cap / "suit.json",
-                       "--images", cap / ext, "--out", out, "--quiet", *extra, check=check)
+    return suitcap_run(
+        "--config",
+        CONFIGS / config,
+        "--rig",
+        cap / "rig",
+        "--suit",
+        cap / "suit.json",
+        "--images",
+        cap / ext,
+        "--out",
+        out,
+        "--quiet",
+        *extra,
+        check=check,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -159,17 +170,43 @@ def test_bad_config_names_file_block_and_key(small_capture, tmp_path):
     cfg = tmp_path / "bad.yaml"
     cfg.write_text((CONFIGS / "classic-shitomasi.yaml").read_text().replace("plugin: shitomasi", "plugin: sift"))
     out = tmp_path / "o1"
-    proc = suitcap_run("--config", cfg, "--rig", small_capture / "rig", "--suit", small_capture / "suit.json",
-                       "--images", small_capture / "images/{camera}/{frame}.png", "--out", out, check=False)
+    proc = suitcap_run(
+        "--config",
+        cfg,
+        "--rig",
+        small_capture / "rig",
+        "--suit",
+        small_capture / "suit.json",
+        "--images",
+        small_capture / "images/{camera}/{frame}.png",
+        "--out",
+        out,
+        check=False,
+    )
     _fails(proc, "bad.yaml: corner_detector: no corner_detector plugin named 'sift'", "available: harris, shitomasi")
     assert not out.exists()
-    _fails(run_capture(small_capture, tmp_path / "o2", "--set", "quad_classifier.min_confidence=high", check=False),
-           "quad_classifier: plugin 'tesseract' (quad_classifier): option 'min_confidence': expected a finite number")
-    _fails(run_capture(small_capture, tmp_path / "o3", "--set", "candidate_quads.max_edge=3", check=False),
-           "candidate_quads: option 'max_edge': unknown option")
+    _fails(
+        run_capture(small_capture, tmp_path / "o2", "--set", "quad_classifier.min_confidence=high", check=False),
+        "quad_classifier: plugin 'tesseract' (quad_classifier): option 'min_confidence': expected a finite number",
+    )
+    _fails(
+        run_capture(small_capture, tmp_path / "o3", "--set", "candidate_quads.max_edge=3", check=False),
+        "candidate_quads: option 'max_edge': unknown option",
+    )
     cfg.write_text("corner_detector: [oops\n")
-    proc = suitcap_run("--config", cfg, "--rig", small_capture / "rig", "--suit", small_capture / "suit.json",
-                       "--images", "x/{camera}/{frame}.png", "--out", tmp_path / "o4", check=False)
+    proc = suitcap_run(
+        "--config",
+        cfg,
+        "--rig",
+        small_capture / "rig",
+        "--suit",
+        small_capture / "suit.json",
+        "--images",
+        "x/{camera}/{frame}.png",
+        "--out",
+        tmp_path / "o4",
+        check=False,
+    )
     _fails(proc, "bad.yaml: malformed YAML")
 
 
@@ -179,11 +216,24 @@ def test_bad_capture_files_name_the_file(small_capture, tmp_path):
     cam.write_text(text.replace("'intrinsics': [", "'intrinsics': [ nan,", 1).replace("nan, ", "nan, ", 1))
     _fails(run_capture(small_capture, tmp_path / "o1", check=False), "cam01.cameramodel")
     cam.write_text(text)
-    (small_capture / "suit.json").write_text("{\"format\": \"suitcap.suit\", \"version\": 1}")
+    (small_capture / "suit.json").write_text('{"format": "suitcap.suit", "version": 1}')
     _fails(run_capture(small_capture, tmp_path / "o2", check=False), "suit.json: alphabet: missing field")
-    _fails(suitcap_run("--config", CONFIGS / "classic-shitomasi.yaml", "--rig", tmp_path / "norig", "--suit",
-                       small_capture / "suit.json", "--images", "a/{camera}/{frame}.png", "--out", tmp_path / "o3",
-                       check=False), "norig: rig directory not found")
+    _fails(
+        suitcap_run(
+            "--config",
+            CONFIGS / "classic-shitomasi.yaml",
+            "--rig",
+            tmp_path / "norig",
+            "--suit",
+            small_capture / "suit.json",
+            "--images",
+            "a/{camera}/{frame}.png",
+            "--out",
+            tmp_path / "o3",
+            check=False,
+        ),
+        "norig: rig directory not found",
+    )
 
 
 def test_corrupt_image_leaves_no_complete_looking_run(small_capture, tmp_path):
@@ -232,6 +282,17 @@ def test_python_pipeline_processes_an_image(capture):
     assert len(r["labels"]) > 60
     for det, cid in r["labels"]:
         assert np.hypot(*(r["corners"][det, :2] - truth[cid])) < 1.5
+    # The per-frame stage from Python: truth observations of all cameras.
+    rig = sorted(p.name[: -len(".cameramodel")] for p in (capture / "rig").iterdir())
+    obs = []
+    for k, name in enumerate(rig):
+        t = json.loads((capture / "truth/images" / name / "000000.json").read_text())
+        obs += [(c["id"], k, c["xy"][0], c["xy"][1]) for c in t["corners"] if c["visible"]]
+    pts = p.triangulate(str(capture / "rig"), obs)
+    xyz = {c["id"]: c["xyz_mm"] for c in json.loads((capture / "truth/frames/000000.json").read_text())["corners"]}
+    assert len(pts) > 100
+    # Exact 2D truth: only the float rounding of the JSON remains.
+    assert max(np.linalg.norm(np.subtract(q["xyz_mm"], xyz[q["id"]])) for q in pts) < 1e-3
     with pytest.raises(core.Error, match="2-D uint8"):
         p.process_image(np.zeros((4, 4, 3), np.uint8), suit)
 

@@ -8,7 +8,6 @@ import textwrap
 import cv2
 import numpy as np
 import pytest
-
 from suitcap import cli
 from suitcap.synth import patch as P
 from suitcap.synth.cameramodel import (
@@ -78,8 +77,7 @@ def test_unproject_inverts_projection():
 
 def _has_system_mrcal():
     try:
-        r = subprocess.run(["/usr/bin/python3", "-c", "import mrcal"], capture_output=True,
-                           timeout=60)
+        r = subprocess.run(["/usr/bin/python3", "-c", "import mrcal"], capture_output=True, timeout=60)
         return r.returncode == 0
     except (OSError, subprocess.TimeoutExpired):
         return False
@@ -97,8 +95,8 @@ def test_cameramodel_matches_mrcal(tmp_path, clean_capture):
         import glob, json, os, sys
         import numpy as np, mrcal
         worst = 0.0
-        m = mrcal.cameramodel({str(tmp_path / 'c.cameramodel')!r})
-        P = np.load({str(tmp_path / 'pts.npy')!r}); uv = np.load({str(tmp_path / 'uv.npy')!r})
+        m = mrcal.cameramodel({str(tmp_path / "c.cameramodel")!r})
+        P = np.load({str(tmp_path / "pts.npy")!r}); uv = np.load({str(tmp_path / "uv.npy")!r})
         q = mrcal.project(mrcal.transform_point_rt(m.extrinsics_rt_fromref(), P), *m.intrinsics())
         worst = max(worst, float(np.abs(q - uv).max()))
         cap = {clean_capture!r}
@@ -114,8 +112,7 @@ def test_cameramodel_matches_mrcal(tmp_path, clean_capture):
             worst = max(worst, float(np.abs(q - xy).max()))
         print(worst)
     """)
-    r = subprocess.run(["/usr/bin/python3", "-c", script], capture_output=True, text=True,
-                       timeout=120)
+    r = subprocess.run(["/usr/bin/python3", "-c", script], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert float(r.stdout.strip()) < 1e-6
 
@@ -176,8 +173,7 @@ def test_capture_layout_and_truth(clean_capture):
         assert [c["id"] for c in fr["corners"]] == list(range(suit["num_corners"]))
         assert np.linalg.norm(X.mean(0)) < 150  # near the world origin
         for name, cam in rig.items():
-            img = cv2.imread(os.path.join(clean_capture, "images", name, f"{f:06d}.png"),
-                             cv2.IMREAD_UNCHANGED)
+            img = cv2.imread(os.path.join(clean_capture, "images", name, f"{f:06d}.png"), cv2.IMREAD_UNCHANGED)
             assert img.dtype == np.uint8 and img.shape == (960, 1280)
             t = _load(os.path.join(clean_capture, "truth", "images", name, f"{f:06d}.json"))
             assert (t["camera"], t["frame"], t["width"], t["height"]) == (name, f, 1280, 960)
@@ -187,8 +183,7 @@ def test_capture_layout_and_truth(clean_capture):
             assert all(s["fully_visible"] for s in t["squares"])
             assert [s["code"] for s in t["squares"]] == [c["code"] for c in suit["codes"]]
             # square sizes like the real suit in 4K frames: ~18-32 px
-            e = [np.linalg.norm(xy[s["corners"][k]] - xy[s["corners"][k - 1]])
-                 for s in t["squares"] for k in range(4)]
+            e = [np.linalg.norm(xy[s["corners"][k]] - xy[s["corners"][k - 1]]) for s in t["squares"] for k in range(4)]
             assert 18 <= np.median(e) <= 30 and max(e) <= 32
             # the two X-junctions not used by any code are listed to be ignored
             assert len(t["ignore_xy"]) == 2
@@ -196,8 +191,7 @@ def test_capture_layout_and_truth(clean_capture):
 
 def test_visibility_rules():
     cam = CameraModel("LENSMODEL_PINHOLE", [500, 500, 99.5, 99.5], [0, 0, 0, 0, 0, 0], (200, 200))
-    xyz = np.array([[0, 0, 1000.0], [0, 0, 1000.0], [0, 0, -1000.0], [197.0, 0, 1000.0],
-                    [193.0, 0, 1000.0]])
+    xyz = np.array([[0, 0, 1000.0], [0, 0, 1000.0], [0, 0, -1000.0], [197.0, 0, 1000.0], [193.0, 0, 1000.0]])
     nrm = np.array([[0, 0, -1.0], [0, 0, 1.0], [0, 0, 1.0], [0, 0, -1.0], [0, 0, -1.0]])
     uv = cam.project(xyz)
     vis = P._visible(cam, xyz, nrm, uv, cam.centre, 200, 200)
@@ -212,7 +206,7 @@ def _symmetry_centre(img, q0, radius=2.5):
     """Point-symmetry centre of an X-junction (unbiased on box-filtered edges)."""
     r = np.arange(-radius, radius + 1e-9, 0.5)
     dx, dy = np.meshgrid(r, r)
-    m = (dx ** 2 + dy ** 2 <= radius ** 2) & ((dy > 0) | ((dy == 0) & (dx > 0)))
+    m = (dx**2 + dy**2 <= radius**2) & ((dy > 0) | ((dy == 0) & (dx > 0)))
     dx, dy = dx[m], dy[m]
     out = []
     for q in q0:
@@ -224,7 +218,7 @@ def _symmetry_centre(img, q0, radius=2.5):
             mx = np.concatenate([cx + dx, cx - dx], 1).astype(np.float32)
             my = np.concatenate([cy + dy, cy - dy], 1).astype(np.float32)
             v = cv2.remap(img, mx, my, cv2.INTER_CUBIC)
-            k = int(np.argmin(((v[:, :len(dx)] - v[:, len(dx):]) ** 2).sum(1)))
+            k = int(np.argmin(((v[:, : len(dx)] - v[:, len(dx) :]) ** 2).sum(1)))
             c, half = np.array([cx[k, 0], cy[k, 0]]), 2 * st
         out.append(c)
     return np.array(out)
@@ -255,9 +249,9 @@ def _glyph(code, font_path=P.DEFAULT_FONT):
     from PIL import Image, ImageDraw, ImageFont
 
     font = ImageFont.truetype(font_path, 120)
-    l, t, r, b = font.getbbox(code)
-    im = Image.new("L", (r - l + 10, b - t + 10), 0)
-    ImageDraw.Draw(im).text((5 - l, 5 - t), code, font=font, fill=255)
+    left, top, right, bottom = font.getbbox(code)
+    im = Image.new("L", (right - left + 10, bottom - top + 10), 0)
+    ImageDraw.Draw(im).text((5 - left, 5 - top), code, font=font, fill=255)
     return np.asarray(im.crop(im.getbbox()), np.float32)
 
 
@@ -298,8 +292,12 @@ def test_code_orientation_matches_corner_order(clean_capture):
 def test_mosaic_pattern():
     rgb = np.zeros((4, 4, 3), np.float32)
     rgb[..., 0], rgb[..., 1], rgb[..., 2] = 1, 2, 3
-    for pat, tile in {"RGGB": [[1, 2], [2, 3]], "BGGR": [[3, 2], [2, 1]],
-                      "GRBG": [[2, 1], [3, 2]], "GBRG": [[2, 3], [1, 2]]}.items():
+    for pat, tile in {
+        "RGGB": [[1, 2], [2, 3]],
+        "BGGR": [[3, 2], [2, 1]],
+        "GRBG": [[2, 1], [3, 2]],
+        "GBRG": [[2, 3], [1, 2]],
+    }.items():
         m = P.mosaic(rgb, pat)
         assert m.shape == (4, 4) and np.array_equal(m, np.tile(np.array(tile, np.float32), (2, 2)))
 
@@ -336,16 +334,32 @@ def test_determinism(tmp_path):
     a = _tiny(tmp_path, "a", seed=11)
     b = _tiny(tmp_path, "b", seed=11)
     c = _tiny(tmp_path, "c", seed=12)
-    for rel in ("suit.json", "rig/cam00.cameramodel", "truth/images/cam00/000000.json",
-                "images/cam00/000000.png"):
+    for rel in ("suit.json", "rig/cam00.cameramodel", "truth/images/cam00/000000.json", "images/cam00/000000.png"):
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
     assert (a / "suit.json").read_bytes() != (c / "suit.json").read_bytes()
 
 
 def test_cli_synth_and_overwrite(tmp_path, capsys):
     out = tmp_path / "cli"
-    argv = ["synth", "patch", "--out", str(out), "--seed", "2", "--cameras", "2", "--frames", "1",
-            "--width", "640", "--height", "480", "--bend-mm", "0", "--quiet"]
+    argv = [
+        "synth",
+        "patch",
+        "--out",
+        str(out),
+        "--seed",
+        "2",
+        "--cameras",
+        "2",
+        "--frames",
+        "1",
+        "--width",
+        "640",
+        "--height",
+        "480",
+        "--bend-mm",
+        "0",
+        "--quiet",
+    ]
     assert cli.main(argv) == 0
     names = sorted(os.listdir(out))
     assert names == ["capture.json", "images", "rig", "suit.json", "truth"]

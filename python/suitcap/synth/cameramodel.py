@@ -114,9 +114,7 @@ def undistort_normalized(ad, bd, d, iterations=20, tol=1e-15):
         db = (j00 * rb - j10 * ra) / det
         a -= da
         b -= db
-        if float(np.max(np.abs(da), initial=0.0)) < tol and float(
-            np.max(np.abs(db), initial=0.0)
-        ) < tol:
+        if float(np.max(np.abs(da), initial=0.0)) < tol and float(np.max(np.abs(db), initial=0.0)) < tol:
             break
     return a, b
 
@@ -139,8 +137,7 @@ class CameraModel:
         self.intrinsics = np.asarray(self.intrinsics, dtype=np.float64).reshape(-1)
         if self.intrinsics.size != LENSMODELS[self.lensmodel]:
             raise ValueError(
-                f"{self.lensmodel} needs {LENSMODELS[self.lensmodel]} intrinsics, "
-                f"got {self.intrinsics.size}"
+                f"{self.lensmodel} needs {LENSMODELS[self.lensmodel]} intrinsics, got {self.intrinsics.size}"
             )
         self.rt_cam_ref = np.asarray(self.rt_cam_ref, dtype=np.float64).reshape(6)
         self.imagersize = (int(self.imagersize[0]), int(self.imagersize[1]))
@@ -217,14 +214,10 @@ class CameraModel:
 
     # --- io --------------------------------------------------------------
     def to_text(self) -> str:
-        return format_cameramodel(
-            self.lensmodel, self.intrinsics, self.rt_cam_ref, self.imagersize
-        )
+        return format_cameramodel(self.lensmodel, self.intrinsics, self.rt_cam_ref, self.imagersize)
 
     def write(self, path) -> None:
-        write_cameramodel(
-            path, self.lensmodel, self.intrinsics, self.rt_cam_ref, self.imagersize
-        )
+        write_cameramodel(path, self.lensmodel, self.intrinsics, self.rt_cam_ref, self.imagersize)
 
 
 def _fmt(x) -> str:
@@ -278,8 +271,7 @@ def parse_cameramodel(text: str, name: str = "") -> CameraModel:
     if not isinstance(d, dict):
         raise ValueError("cameramodel: not a dict")
     lens = d["lensmodel"]
-    extra = {k: v for k, v in d.items()
-             if k not in ("lensmodel", "intrinsics", "extrinsics", "imagersize")}
+    extra = {k: v for k, v in d.items() if k not in ("lensmodel", "intrinsics", "extrinsics", "imagersize")}
     return CameraModel(
         lensmodel=lens,
         intrinsics=d["intrinsics"],
@@ -300,9 +292,5 @@ def read_cameramodel(path) -> CameraModel:
 
 def read_rig(rig_dir) -> dict:
     """All ``*.cameramodel`` in a folder, as {name: CameraModel}, sorted by name."""
-    names = sorted(
-        f[: -len(".cameramodel")]
-        for f in os.listdir(rig_dir)
-        if f.endswith(".cameramodel")
-    )
+    names = sorted(f[: -len(".cameramodel")] for f in os.listdir(rig_dir) if f.endswith(".cameramodel"))
     return {n: read_cameramodel(os.path.join(rig_dir, n + ".cameramodel")) for n in names}

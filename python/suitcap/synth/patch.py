@@ -71,8 +71,9 @@ def is_white(i: int, j: int) -> bool:
     return (i + j) % 2 == 0
 
 
-def make_suit(cols: int, rows: int, square_mm: float, bend_mm: float, rng,
-              name: str | None = None) -> tuple[dict, dict]:
+def make_suit(
+    cols: int, rows: int, square_mm: float, bend_mm: float, rng, name: str | None = None
+) -> tuple[dict, dict]:
     """Build the suit definition (JSON-able dict) and internal layout info.
 
     Squares: column i in [0, cols), row j in [0, rows); the outer ring
@@ -136,8 +137,7 @@ def make_suit(cols: int, rows: int, square_mm: float, bend_mm: float, rng,
 
 def grid_to_uv(g, cols, rows, square_mm):
     g = np.asarray(g, dtype=np.float64)
-    return np.stack([(g[..., 0] - cols / 2.0) * square_mm,
-                     (g[..., 1] - rows / 2.0) * square_mm], axis=-1)
+    return np.stack([(g[..., 0] - cols / 2.0) * square_mm, (g[..., 1] - rows / 2.0) * square_mm], axis=-1)
 
 
 def surface_local(uu, vv, bend_mm):
@@ -208,9 +208,9 @@ def _render_code_tile(code, T, font_path, rng, font_cache):
     if font is None:
         font = ImageFont.truetype(font_path, fsize)
         font_cache[key] = font
-    l, t, r, b = font.getbbox(code)
-    canvas = Image.new("L", (r - l + 8, b - t + 8), 0)
-    ImageDraw.Draw(canvas).text((4 - l, 4 - t), code, font=font, fill=255)
+    left, top, right, bottom = font.getbbox(code)
+    canvas = Image.new("L", (right - left + 8, bottom - top + 8), 0)
+    ImageDraw.Draw(canvas).text((4 - left, 4 - top), code, font=font, fill=255)
     bbox = canvas.getbbox()
     glyph = canvas.crop(bbox)
     gw, gh = glyph.size
@@ -247,8 +247,12 @@ def render_texture(suit, layout, cols, rows, T, font_path, rng) -> np.ndarray:
             if not is_white(i, j):
                 dr.rectangle([i * T, j * T, (i + 1) * T - 1, (j + 1) * T - 1], fill=0)
     font_cache: dict = {}
-    rot = {0: None, 1: Image.Transpose.ROTATE_270, 2: Image.Transpose.ROTATE_180,
-           3: Image.Transpose.ROTATE_90}  # k*90 degrees clockwise
+    rot = {
+        0: None,
+        1: Image.Transpose.ROTATE_270,
+        2: Image.Transpose.ROTATE_180,
+        3: Image.Transpose.ROTATE_90,
+    }  # k*90 degrees clockwise
     for n, (i, j) in enumerate(layout["coded_squares"]):
         tile = _render_code_tile(suit["codes"][n]["code"], T, font_path, rng, font_cache)
         k = layout["orientation"][n]
@@ -310,21 +314,32 @@ def make_rig(ncams, width, height, square_mm, motions, outline_l, rng):
         fy_rel = 1.0 + rng.uniform(-0.002, 0.002)
         cx = (width - 1) / 2.0 + rng.uniform(-12, 12)
         cy = (height - 1) / 2.0 + rng.uniform(-12, 12)
-        dist_c = [rng.uniform(-0.05, 0.05), rng.uniform(-0.02, 0.02),
-                  rng.uniform(-0.001, 0.001), rng.uniform(-0.001, 0.001),
-                  rng.uniform(-0.005, 0.005), rng.uniform(-0.02, 0.02),
-                  rng.uniform(-0.003, 0.003), rng.uniform(-0.003, 0.003)]
+        dist_c = [
+            rng.uniform(-0.05, 0.05),
+            rng.uniform(-0.02, 0.02),
+            rng.uniform(-0.001, 0.001),
+            rng.uniform(-0.001, 0.001),
+            rng.uniform(-0.005, 0.005),
+            rng.uniform(-0.02, 0.02),
+            rng.uniform(-0.003, 0.003),
+            rng.uniform(-0.003, 0.003),
+        ]
         t = -R @ C
         rt = np.concatenate([matrix_to_rodrigues(R), t])
         for _ in range(30):  # shrink the focal length until the patch fits
-            cam = CameraModel("LENSMODEL_OPENCV8", [f, f * fy_rel, cx, cy] + dist_c, rt,
-                              (width, height), name=f"cam{c:02d}")
+            cam = CameraModel(
+                "LENSMODEL_OPENCV8", [f, f * fy_rel, cx, cy] + dist_c, rt, (width, height), name=f"cam{c:02d}"
+            )
             ok = True
             for Rf, tf, _ in motions:
                 uv = cam.project(outline_l @ Rf.T + tf)
                 m = 20.0
-                if (uv[:, 0].min() < m or uv[:, 1].min() < m or uv[:, 0].max() > width - 1 - m
-                        or uv[:, 1].max() > height - 1 - m):
+                if (
+                    uv[:, 0].min() < m
+                    or uv[:, 1].min() < m
+                    or uv[:, 0].max() > width - 1 - m
+                    or uv[:, 1].max() > height - 1 - m
+                ):
                     ok = False
                     break
             if ok:
@@ -366,26 +381,38 @@ def make_background(width, height, rng, font_path, avoid_bbox):
         sz = rng.uniform(20, 300) * S
         col = _rand_colour(rng)
         if kind == 0:
-            dr.rectangle([cx, cy, cx + sz * rng.uniform(0.2, 1), cy + sz * rng.uniform(0.2, 1)],
-                         fill=col)
+            dr.rectangle([cx, cy, cx + sz * rng.uniform(0.2, 1), cy + sz * rng.uniform(0.2, 1)], fill=col)
         elif kind == 1:
-            dr.ellipse([cx, cy, cx + sz * rng.uniform(0.2, 1), cy + sz * rng.uniform(0.2, 1)],
-                       fill=col)
+            dr.ellipse([cx, cy, cx + sz * rng.uniform(0.2, 1), cy + sz * rng.uniform(0.2, 1)], fill=col)
         elif kind == 2:
             npts = int(rng.integers(3, 7))
             pts = [(cx + rng.uniform(-sz, sz), cy + rng.uniform(-sz, sz)) for _ in range(npts)]
             dr.polygon(pts, fill=col)
         else:
-            dr.line([cx, cy, cx + rng.uniform(-sz, sz), cy + rng.uniform(-sz, sz)], fill=col,
-                    width=int(rng.integers(2, 12)))
-    words = ["EXIT", "STUDIO 4", "NO ENTRY", "2L", "KA", "QUIET PLEASE", "7F", "LOADING DOCK",
-             "MIND THE CABLES", "B3", "FIRE EXTINGUISHER", "CAM 12"]
+            dr.line(
+                [cx, cy, cx + rng.uniform(-sz, sz), cy + rng.uniform(-sz, sz)], fill=col, width=int(rng.integers(2, 12))
+            )
+    words = [
+        "EXIT",
+        "STUDIO 4",
+        "NO ENTRY",
+        "2L",
+        "KA",
+        "QUIET PLEASE",
+        "7F",
+        "LOADING DOCK",
+        "MIND THE CABLES",
+        "B3",
+        "FIRE EXTINGUISHER",
+        "CAM 12",
+    ]
     for _ in range(int(rng.integers(4, 8))):
         fsz = int(rng.integers(14, 60)) * S
         font = ImageFont.truetype(font_path, fsz)
         txt = words[int(rng.integers(0, len(words)))]
-        dr.text((rng.uniform(0, W2 * 0.9), rng.uniform(0, H2 * 0.95)), txt,
-                fill=_rand_colour(rng, 0.0, 1.0, 0.4), font=font)
+        dr.text(
+            (rng.uniform(0, W2 * 0.9), rng.uniform(0, H2 * 0.95)), txt, fill=_rand_colour(rng, 0.0, 1.0, 0.4), font=font
+        )
     arr = cv2.resize(np.asarray(img), (width, height), interpolation=cv2.INTER_AREA)
     arr = arr.astype(np.float32) * np.float32(1.0 / 255.0)
     _draw_distractor_board(arr, rng, avoid_bbox)
@@ -474,7 +501,7 @@ class _CameraRenderer:
 def _lights(rng):
     dirs = [(-0.3, -0.5, -1.0), (0.6, -0.2, -1.0), (0.0, 0.4, -1.0)]
     out = []
-    for dvec, w in zip(dirs, (0.25, 0.2, 0.15)):
+    for dvec, w in zip(dirs, (0.25, 0.2, 0.15), strict=False):
         v = np.array(dvec) + rng.uniform(-0.15, 0.15, size=3)
         out.append((v / np.linalg.norm(v), w * rng.uniform(0.85, 1.15)))
     return 0.45, out
@@ -489,8 +516,8 @@ def render_patch(rend, motion, tex, cols, rows, bend_mm, square_mm, lights):
     hw, hh = cols * square_mm / 2.0, rows * square_mm / 2.0
     ok &= (np.abs(uu) <= hw) & (np.abs(vv) <= hh)
     T = tex.shape[1] / cols
-    mx = ((uu / square_mm + cols / 2.0) * T - 0.5)
-    my = ((vv / square_mm + rows / 2.0) * T - 0.5)
+    mx = (uu / square_mm + cols / 2.0) * T - 0.5
+    my = (vv / square_mm + rows / 2.0) * T - 0.5
     mx = np.where(ok, mx, -10.0).astype(np.float32).reshape(rend.shape)
     my = np.where(ok, my, -10.0).astype(np.float32).reshape(rend.shape)
     refl = cv2.remap(tex, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -563,8 +590,11 @@ class _Progress:
         el = time.perf_counter() - self.t0
         rate = self.n / el if el > 0 else 0.0
         eta = (self.total - self.n) / rate if rate > 0 else 0.0
-        print(f"[synth patch] {self.n}/{self.total} {what}  {rate:.2f} img/s  "
-              f"elapsed {el:.1f}s  ETA {eta:.1f}s", file=self.stream, flush=True)
+        print(
+            f"[synth patch] {self.n}/{self.total} {what}  {rate:.2f} img/s  elapsed {el:.1f}s  ETA {eta:.1f}s",
+            file=self.stream,
+            flush=True,
+        )
 
 
 # ==========================================================================
@@ -596,8 +626,7 @@ def generate(out_dir, seed=0, force=False, progress=True, **params) -> dict:
     t_start = time.perf_counter()
     prepare_out_dir(out_dir, force)
     ss_seed = np.random.SeedSequence(int(seed))
-    r_suit, r_tex, r_motion, r_rig, r_bg, r_img, r_light = [
-        np.random.default_rng(s) for s in ss_seed.spawn(7)]
+    r_suit, r_tex, r_motion, r_rig, r_bg, r_img, r_light = [np.random.default_rng(s) for s in ss_seed.spawn(7)]
 
     suit, layout = make_suit(cols, rows, sqmm, bend, r_suit)
     motions = make_motions(nfr, r_motion)
@@ -651,10 +680,13 @@ def generate(out_dir, seed=0, force=False, progress=True, **params) -> dict:
     for cam in cams:
         cam.write(os.path.join(out_dir, "rig", cam.name + ".cameramodel"))
     for f, xyz in enumerate(frames_xyz):
-        _write_json(os.path.join(out_dir, "truth", "frames", f"{f:06d}.json"), {
-            "frame": f,
-            "corners": [{"id": k, "xyz_mm": [float(v) for v in xyz[k]]} for k in range(len(xyz))],
-        })
+        _write_json(
+            os.path.join(out_dir, "truth", "frames", f"{f:06d}.json"),
+            {
+                "frame": f,
+                "corners": [{"id": k, "xyz_mm": [float(v) for v in xyz[k]]} for k in range(len(xyz))],
+            },
+        )
 
     colour = p["bayer"] != "none"
     prog = _Progress(ncam * nfr, progress)
@@ -675,7 +707,7 @@ def generate(out_dir, seed=0, force=False, progress=True, **params) -> dict:
         for f in range(nfr):
             vsum, nhit = render_patch(rend, motions[f], tex, cols, rows, bend, sqmm, lights)
             img = bg.copy()
-            reg = img[y0:y1 + 1, x0:x1 + 1]
+            reg = img[y0 : y1 + 1, x0 : x1 + 1]
             n2 = float(ss * ss)
             reg[...] = (vsum[..., None] + (n2 - nhit[..., None]) * reg) / n2
             img *= exposure * 255.0
@@ -698,13 +730,22 @@ def generate(out_dir, seed=0, force=False, progress=True, **params) -> dict:
             xj_uv = cam.project(xj_w)
             xj_vis = _visible(cam, xj_w, xj_n @ motions[f][0].T, xj_uv, Cw, W, H)
             truth = {
-                "camera": cam.name, "frame": f, "width": W, "height": H,
-                "corners": [{"id": k, "xy": [float(uv[k, 0]), float(uv[k, 1])],
-                             "visible": bool(vis[k])} for k in range(len(uv))],
-                "squares": [{"code": c["code"], "corners": list(c["corners"]),
-                             "fully_visible": bool(all(vis[i] for i in c["corners"]))}
-                            for c in suit["codes"]],
-                "ignore_xy": [[float(a), float(b)] for (a, b), v in zip(xj_uv, xj_vis) if v],
+                "camera": cam.name,
+                "frame": f,
+                "width": W,
+                "height": H,
+                "corners": [
+                    {"id": k, "xy": [float(uv[k, 0]), float(uv[k, 1])], "visible": bool(vis[k])} for k in range(len(uv))
+                ],
+                "squares": [
+                    {
+                        "code": c["code"],
+                        "corners": list(c["corners"]),
+                        "fully_visible": bool(all(vis[i] for i in c["corners"])),
+                    }
+                    for c in suit["codes"]
+                ],
+                "ignore_xy": [[float(a), float(b)] for (a, b), v in zip(xj_uv, xj_vis, strict=False) if v],
             }
             _write_json(os.path.join(out_dir, "truth", "images", cam.name, f"{f:06d}.json"), truth)
             prog.step(f"{cam.name}/{f:06d}")
@@ -728,8 +769,9 @@ def generate(out_dir, seed=0, force=False, progress=True, **params) -> dict:
         "units": "mm",
         "pixel_convention": "(0,0) is the centre of the top-left pixel; x right, y down",
         "world_frame": "X right, Y down, Z away from the cameras; patch centred near the origin",
-        "motions": [{"frame": f, "r": [float(v) for v in m[2]], "t_mm": [float(v) for v in m[1]]}
-                    for f, m in enumerate(motions)],
+        "motions": [
+            {"frame": f, "r": [float(v) for v in m[2]], "t_mm": [float(v) for v in m[1]]} for f, m in enumerate(motions)
+        ],
         "exposure": exposures,
         "square_px_median": {c.name: sq_px[i][0] for i, c in enumerate(cams)},
         "square_px_max": {c.name: sq_px[i][1] for i, c in enumerate(cams)},
