@@ -5,7 +5,6 @@
 #include "camera/camera.h"
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <Eigen/Geometry>
 #include <cmath>
@@ -15,57 +14,22 @@
 #include <string>
 
 #include "util/error.h"
+#include "util/testing.h"
 
 namespace suitcap {
 namespace {
 
 namespace fs = std::filesystem;
+using suitcap::testing::Contains;
+using suitcap::testing::ErrorOf;
 
-::testing::AssertionResult Contains(const std::string& text, const std::string& part) {
-  if (text.find(part) != std::string::npos) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
-}
-
-template <class F>
-std::string ErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "threw a non-suitcap exception: " << e.what();
-    return "";
-  }
-  ADD_FAILURE() << "did not throw";
-  return "";
-}
-
-class CameraTest : public ::testing::Test {
- protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("suitcap-camera-test-" + std::to_string(::getpid()) + "-" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override {
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
-  fs::path WriteText(const std::string& name, const std::string& text) {
-    const fs::path p = dir_ / name;
-    std::ofstream(p) << text;
-    return p;
-  }
-  fs::path dir_;
-};
+class CameraTest : public testing::ScratchDirTest {};
 
 // A camera with clearly non-zero distortion of every kind (radial rational,
 // tangential) and a non-trivial pose, as a calibration would give.
-const std::vector<double> kIntrinsics = {1210.5, 1195.25, 641.3, 478.9,  // fx fy cx cy
-                                         -0.21, 0.07, 0.0012, -0.0008,   // k1 k2 p1 p2
-                                         0.015, 0.03, -0.01, 0.004};     // k3 k4 k5 k6
+const std::vector<double> kIntrinsics = {1210.5, 1195.25, 641.3,  478.9,    // fx fy cx cy
+                                         -0.21,  0.07,    0.0012, -0.0008,  // k1 k2 p1 p2
+                                         0.015,  0.03,    -0.01,  0.004};   // k3 k4 k5 k6
 const std::array<double, 6> kRt = {0.12, -0.31, 0.05, 35.0, -12.5, 1480.0};
 
 Camera MakeCamera(const std::string& name = "cam00") {
@@ -86,8 +50,8 @@ Eigen::Vector2d ReferenceProject(const std::vector<double>& k, const std::array<
   const double a = p.x() / p.z(), b = p.y() / p.z(), r2 = a * a + b * b;
   const double fx = k[0], fy = k[1], cx = k[2], cy = k[3];
   const double k1 = k[4], k2 = k[5], p1 = k[6], p2 = k[7], k3 = k[8], k4 = k[9], k5 = k[10], k6 = k[11];
-  const double radial = (1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2) /
-                        (1 + k4 * r2 + k5 * r2 * r2 + k6 * r2 * r2 * r2);
+  const double radial =
+      (1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2) / (1 + k4 * r2 + k5 * r2 * r2 + k6 * r2 * r2 * r2);
   const double ad = a * radial + 2 * p1 * a * b + p2 * (r2 + 2 * a * a);
   const double bd = b * radial + p1 * (r2 + 2 * b * b) + 2 * p2 * a * b;
   return {fx * ad + cx, fy * bd + cy};
@@ -108,7 +72,7 @@ std::vector<Eigen::Vector3d> PointsInView(const Camera& cam, int n, unsigned see
 
 TEST_F(CameraTest, WriteThenReadGivesTheSameCamera) {
   const Camera cam = MakeCamera();
-  const fs::path p = dir_ / "rig" / "cam07.cameramodel";
+  const fs::path p = dir() / "rig" / "cam07.cameramodel";
   cam.WriteFile(p);
   ASSERT_TRUE(fs::exists(p));
   const Camera back = Camera::FromFile(p);
@@ -122,7 +86,8 @@ TEST_F(CameraTest, WriteThenReadGivesTheSameCamera) {
   for (size_t i = 0; i < 12; ++i) {
     EXPECT_NEAR(back.intrinsics()[i], kIntrinsics[i], 1e-15 * std::max(1.0, std::fabs(kIntrinsics[i]))) << i;
   }
-  for (int i = 0; i < 6; ++i) EXPECT_NEAR(back.rt_cam_from_world()[i], kRt[i], 1e-15 * std::max(1.0, std::fabs(kRt[i]))) << i;
+  for (int i = 0; i < 6; ++i)
+    EXPECT_NEAR(back.rt_cam_from_world()[i], kRt[i], 1e-15 * std::max(1.0, std::fabs(kRt[i]))) << i;
   // Only the model file in the directory (atomic write left no temporary).
   int files = 0;
   for (const auto& e : fs::directory_iterator(p.parent_path())) files += e.is_regular_file();
@@ -179,7 +144,8 @@ TEST(Camera, PoseConventionsAndRotation) {
   EXPECT_LT((cam.CamFromWorld(pw) - (R_ref * pw + cam.translation())).norm(), 1e-10);  // same rounding bound
   // A point behind the camera is reported as such.
   Eigen::Vector2d q;
-  const Eigen::Vector3d behind = cam.rotation().transpose() * (Eigen::Vector3d(0, 0, -500) - cam.translation());
+  const Eigen::Vector3d behind =
+      cam.rotation().transpose() * (Eigen::Vector3d(0, 0, -500) - cam.translation());
   EXPECT_FALSE(cam.Project(behind, &q));
 }
 
@@ -225,13 +191,16 @@ TEST(Camera, UnprojectInvertsProject) {
 TEST(Camera, FromParametersValidates) {
   std::vector<double> nan_intr = kIntrinsics;
   nan_intr[5] = std::nan("");
-  std::string m = ErrorOf([&] { Camera::FromParameters("c", "LENSMODEL_OPENCV8", nan_intr, kRt, 1280, 960, "abi"); });
+  std::string m =
+      ErrorOf([&] { Camera::FromParameters("c", "LENSMODEL_OPENCV8", nan_intr, kRt, 1280, 960, "abi"); });
   EXPECT_TRUE(Contains(m, "abi: intrinsics[5]: not a finite number"));
   std::array<double, 6> inf_rt = kRt;
   inf_rt[4] = INFINITY;
   m = ErrorOf([&] { Camera::FromParameters("c", "LENSMODEL_OPENCV8", kIntrinsics, inf_rt, 1280, 960); });
   EXPECT_TRUE(Contains(m, "camera c: extrinsics[4]"));
-  m = ErrorOf([&] { Camera::FromParameters("c", "LENSMODEL_OPENCV8", {1000, 1000, 640, 480}, kRt, 1280, 960); });
+  m = ErrorOf([&] {
+    Camera::FromParameters("c", "LENSMODEL_OPENCV8", {1000, 1000, 640, 480}, kRt, 1280, 960);
+  });
   EXPECT_TRUE(Contains(m, "intrinsics: expected 12 values for LENSMODEL_OPENCV8, got 4"));
   m = ErrorOf([&] { Camera::FromParameters("c", "LENSMODEL_BOGUS", kIntrinsics, kRt, 1280, 960); });
   EXPECT_TRUE(Contains(m, "lensmodel: unknown mrcal lens model 'LENSMODEL_BOGUS'"));
@@ -242,8 +211,8 @@ TEST(Camera, FromParametersValidates) {
   m = ErrorOf([&] { Camera::FromParameters("c", "LENSMODEL_OPENCV8", neg_f, kRt, 1280, 960); });
   EXPECT_TRUE(Contains(m, "focal lengths"));
   // A pinhole camera has 4 intrinsics and projects without distortion.
-  const Camera pin = Camera::FromParameters("p", "LENSMODEL_PINHOLE", {800, 810, 320, 240},
-                                            {0, 0, 0, 0, 0, 0}, 640, 480);
+  const Camera pin =
+      Camera::FromParameters("p", "LENSMODEL_PINHOLE", {800, 810, 320, 240}, {0, 0, 0, 0, 0, 0}, 640, 480);
   Eigen::Vector2d q;
   ASSERT_TRUE(pin.Project({50, 25, 500}, &q));  // 1e-9 px: rounding only
   EXPECT_NEAR(q.x(), 320 + 800 * 0.1, 1e-9);
@@ -256,8 +225,8 @@ std::string ModelText(const std::string& lensmodel, const std::string& intrinsic
 }
 
 TEST_F(CameraTest, BadFilesGiveErrorsNamingTheFile) {
-  const fs::path nan_file =
-      WriteText("nan.cameramodel", ModelText("LENSMODEL_OPENCV8", "1000.0, 1000.0, nan, 479.5, 0,0,0,0,0,0,0,0"));
+  const fs::path nan_file = WriteText(
+      "nan.cameramodel", ModelText("LENSMODEL_OPENCV8", "1000.0, 1000.0, nan, 479.5, 0,0,0,0,0,0,0,0"));
   EXPECT_TRUE(Contains(ErrorOf([&] { Camera::FromFile(nan_file); }), nan_file.string()));
 
   const fs::path count_file =
@@ -268,7 +237,7 @@ TEST_F(CameraTest, BadFilesGiveErrorsNamingTheFile) {
       WriteText("lens.cameramodel", ModelText("LENSMODEL_NOT_A_MODEL", "1000.0, 1000.0, 639.5, 479.5"));
   EXPECT_TRUE(Contains(ErrorOf([&] { Camera::FromFile(lens_file); }), lens_file.string()));
 
-  const fs::path missing = dir_ / "missing.cameramodel";
+  const fs::path missing = dir() / "missing.cameramodel";
   const std::string m = ErrorOf([&] { Camera::FromFile(missing); });
   EXPECT_TRUE(Contains(m, missing.string()));
   EXPECT_TRUE(Contains(m, "not found"));
@@ -278,7 +247,7 @@ TEST_F(CameraTest, BadFilesGiveErrorsNamingTheFile) {
 }
 
 TEST_F(CameraTest, RigLoadsModelsSortedByName) {
-  const fs::path rig = dir_ / "rig";
+  const fs::path rig = dir() / "rig";
   for (const char* name : {"cam10", "cam02", "cam00", "cam01"}) {
     MakeCamera(name).WriteFile(rig / (std::string(name) + ".cameramodel"));
   }
@@ -295,17 +264,17 @@ TEST_F(CameraTest, RigLoadsModelsSortedByName) {
 }
 
 TEST_F(CameraTest, RigErrors) {
-  const fs::path empty = dir_ / "empty";
+  const fs::path empty = dir() / "empty";
   fs::create_directories(empty);
   std::ofstream(empty / "readme.txt") << "no models here";
   std::string m = ErrorOf([&] { Rig::FromDirectory(empty); });
   EXPECT_TRUE(Contains(m, empty.string()));
   EXPECT_TRUE(Contains(m, "no *.cameramodel"));
-  const fs::path missing = dir_ / "nowhere";
+  const fs::path missing = dir() / "nowhere";
   m = ErrorOf([&] { Rig::FromDirectory(missing); });
   EXPECT_TRUE(Contains(m, missing.string()));
   // One bad model fails the whole rig, naming that file.
-  const fs::path rig = dir_ / "rig";
+  const fs::path rig = dir() / "rig";
   MakeCamera("cam00").WriteFile(rig / "cam00.cameramodel");
   std::ofstream(rig / "cam01.cameramodel") << "{ broken";
   EXPECT_TRUE(Contains(ErrorOf([&] { Rig::FromDirectory(rig); }), (rig / "cam01.cameramodel").string()));

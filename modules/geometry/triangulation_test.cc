@@ -45,7 +45,8 @@ std::vector<Camera> MakeRig() {
     } else {
       cams.push_back(Camera::FromParameters(
           "cam0" + std::to_string(i), "LENSMODEL_OPENCV8",
-          {1210, 1205, 645.0, 470.0, -0.25, 0.09, 0.001, -0.0007, -0.01, 0.02, 0.005, -0.002}, rt, 1280, 960));
+          {1210, 1205, 645.0, 470.0, -0.25, 0.09, 0.001, -0.0007, -0.01, 0.02, 0.005, -0.002}, rt, 1280,
+          960));
     }
   }
   return cams;
@@ -117,9 +118,10 @@ TEST(Triangulation, RefineBeatsLinearWithPixelNoise) {
     sum_rms_refined += rms(ref);
   }
   const double mean_linear = sum_linear / pts.size(), mean_refined = sum_refined / pts.size();
-  std::printf("mean 3D error: linear %.4f mm, refined %.4f mm (better in %d/%zu); rms reproj %.4f -> %.4f px\n",
-              mean_linear, mean_refined, better, pts.size(), sum_rms_linear / pts.size(),
-              sum_rms_refined / pts.size());
+  std::printf(
+      "mean 3D error: linear %.4f mm, refined %.4f mm (better in %d/%zu); rms reproj %.4f -> %.4f px\n",
+      mean_linear, mean_refined, better, pts.size(), sum_rms_linear / pts.size(),
+      sum_rms_refined / pts.size());
   EXPECT_LT(mean_refined, mean_linear);
   // 0.3 px at f ~ 1200 px and 1.5 m is ~0.4 mm across a ray; four rays at
   // 35-105 degrees apart give ~0.3 mm. 1 mm is a regression bound, not

@@ -4,7 +4,6 @@
 #include "image/image_io.h"
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
@@ -14,50 +13,22 @@
 #include <string>
 
 #include "util/error.h"
+#include "util/testing.h"
 
 namespace suitcap {
 namespace {
 
 namespace fs = std::filesystem;
+using suitcap::testing::Contains;
+using suitcap::testing::ErrorOf;
 
-::testing::AssertionResult Contains(const std::string& text, const std::string& part) {
-  if (text.find(part) != std::string::npos) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
-}
-
-template <class F>
-std::string ErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "threw a non-suitcap exception: " << e.what();
-    return "";
-  }
-  ADD_FAILURE() << "did not throw";
-  return "";
-}
-
-class ImageIoTest : public ::testing::Test {
+class ImageIoTest : public testing::ScratchDirTest {
  protected:
-  void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("suitcap-image-test-" + std::to_string(::getpid()) + "-" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
-  }
-  void TearDown() override {
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
   fs::path Write(const std::string& name, const cv::Mat& img) {
-    const fs::path p = dir_ / name;
+    const fs::path p = dir() / name;
     EXPECT_TRUE(cv::imwrite(p.string(), img)) << p;
     return p;
   }
-  fs::path dir_;
 };
 
 // A seeded 8-bit grey test image with gradients and noise (every level used).
@@ -147,14 +118,14 @@ TEST_F(ImageIoTest, ColourPngIsConvertedToGrey) {
 }
 
 TEST_F(ImageIoTest, MissingFileNamesPath) {
-  const fs::path p = dir_ / "nope.png";
+  const fs::path p = dir() / "nope.png";
   const std::string m = ErrorOf([&] { ReadGreyImage(p); });
   EXPECT_TRUE(Contains(m, p.string()));
   EXPECT_TRUE(Contains(m, "not found"));
 }
 
 TEST_F(ImageIoTest, CorruptFileNamesPath) {
-  const fs::path p = dir_ / "corrupt.png";
+  const fs::path p = dir() / "corrupt.png";
   {
     std::mt19937 rng(42);
     std::ofstream f(p, std::ios::binary);
@@ -164,7 +135,7 @@ TEST_F(ImageIoTest, CorruptFileNamesPath) {
   EXPECT_TRUE(Contains(m, p.string()));
   EXPECT_TRUE(Contains(m, "cannot decode"));
 
-  const fs::path empty = dir_ / "empty.png";
+  const fs::path empty = dir() / "empty.png";
   std::ofstream(empty, std::ios::binary).close();
   EXPECT_TRUE(Contains(ErrorOf([&] { ReadGreyImage(empty); }), empty.string()));
 }
@@ -202,12 +173,12 @@ TEST(ImageReadOptions, CheckAcceptsOnlyKnownPatterns) {
 // by far more than demosaicing error on flat areas (which is ~0).
 cv::Mat ColourRegions(int w, int h) {
   const cv::Vec3b colours[] = {
-      {200, 40, 20},   // blue-ish
-      {30, 180, 60},   // green-ish
-      {20, 60, 220},   // red-ish
-      {240, 240, 30},  // cyan
-      {90, 10, 250},   // red-magenta
-      {128, 128, 128}, // grey
+      {200, 40, 20},    // blue-ish
+      {30, 180, 60},    // green-ish
+      {20, 60, 220},    // red-ish
+      {240, 240, 30},   // cyan
+      {90, 10, 250},    // red-magenta
+      {128, 128, 128},  // grey
   };
   cv::Mat img(h, w, CV_8UC3);
   const int cols = 3, rows = 2;
@@ -226,7 +197,8 @@ int FilterChannel(const std::string& pattern, int x, int y) {
 cv::Mat Mosaic(const cv::Mat& bgr, const std::string& pattern) {
   cv::Mat raw(bgr.size(), CV_8UC1);
   for (int y = 0; y < bgr.rows; ++y)
-    for (int x = 0; x < bgr.cols; ++x) raw.at<uint8_t>(y, x) = bgr.at<cv::Vec3b>(y, x)[FilterChannel(pattern, x, y)];
+    for (int x = 0; x < bgr.cols; ++x)
+      raw.at<uint8_t>(y, x) = bgr.at<cv::Vec3b>(y, x)[FilterChannel(pattern, x, y)];
   return raw;
 }
 

@@ -91,7 +91,8 @@ TEST(Labeling, AgreeingSharedCornerIsConfirmed) {
   // require_two_quads keeps only the confirmed label.
   LabelingOptions two;
   two.require_two_quads = true;
-  const LabelingResult c = LabelCorners(suit, kCandidates, {Read(0, kAbUpright, "AB"), Read(1, kCdUpright, "CD")}, two);
+  const LabelingResult c =
+      LabelCorners(suit, kCandidates, {Read(0, kAbUpright, "AB"), Read(1, kCdUpright, "CD")}, two);
   EXPECT_EQ(c.labels, (Labels{{0, 3}}));
   EXPECT_EQ(c.counts.confirmed, 1);
   // ... and nothing at all from a single quad.
@@ -116,8 +117,8 @@ TEST(Labeling, DisagreeingSharedCornerIsDropped) {
 
 TEST(Labeling, SameCodeOnTwoCandidatesDropsBoth) {
   const Suit suit = TinySuit();
-  const LabelingResult r =
-      LabelCorners(suit, kCandidates, {Read(0, kAbUpright, "AB"), Read(1, kCdUpright, "AB")}, LabelingOptions());
+  const LabelingResult r = LabelCorners(
+      suit, kCandidates, {Read(0, kAbUpright, "AB"), Read(1, kCdUpright, "AB")}, LabelingOptions());
   EXPECT_EQ(r.counts.duplicate_code, 2);
   EXPECT_TRUE(r.labels.empty());
   EXPECT_TRUE(r.quads.empty());
@@ -153,9 +154,10 @@ TEST(Labeling, MinConfidenceFiltersQuadsBeforeAnythingElse) {
   EXPECT_EQ(r.counts.unknown_code, 0) << "a low-confidence quad is not read at all";
   // A confidence equal to the threshold passes.
   opts.min_confidence = 0.49;
-  EXPECT_EQ(LabelCorners(suit, kCandidates, {Read(0, kAbUpright, "AB", 0.9), Read(1, kCdUpright, "CD", 0.49)}, opts)
-                .labels.size(),
-            7u);
+  EXPECT_EQ(
+      LabelCorners(suit, kCandidates, {Read(0, kAbUpright, "AB", 0.9), Read(1, kCdUpright, "CD", 0.49)}, opts)
+          .labels.size(),
+      7u);
   // A low-confidence duplicate does not spoil the confident read.
   opts.min_confidence = 0.5;
   const LabelingResult d =

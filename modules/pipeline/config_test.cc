@@ -4,35 +4,19 @@
 #include "pipeline/config.h"
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
 #include <string>
 
 #include "util/error.h"
+#include "util/testing.h"
 
 namespace suitcap {
 namespace {
 
-::testing::AssertionResult Contains(const std::string& text, const std::string& part) {
-  if (text.find(part) != std::string::npos) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
-}
-
-template <class F>
-std::string ErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "threw a non-suitcap exception: " << e.what();
-    return "";
-  }
-  ADD_FAILURE() << "did not throw";
-  return "";
-}
+using suitcap::testing::Contains;
+using suitcap::testing::ErrorOf;
 
 const char* kConfig = R"(# a typical config
 corner_detector:
@@ -126,9 +110,9 @@ TEST(PipelineConfig, MinimalConfigGetsDefaults) {
 }
 
 TEST(PipelineConfig, OverridesReplaceAndAddKeys) {
-  const PipelineConfig c = Parse(kConfig, {"corner_detector.block_size=7", "corner_detector.k=0.04",
-                                           "run.fps=120", "corner_detector.plugin=harris",
-                                           "image.bayer=none", "inpainter.window=a=b"});
+  const PipelineConfig c =
+      Parse(kConfig, {"corner_detector.block_size=7", "corner_detector.k=0.04", "run.fps=120",
+                      "corner_detector.plugin=harris", "image.bayer=none", "inpainter.window=a=b"});
   EXPECT_EQ(c.corner_detector.plugin, "harris");
   // Replaced in place, new keys appended, order otherwise kept.
   EXPECT_EQ(c.corner_detector.options,
@@ -140,9 +124,10 @@ TEST(PipelineConfig, OverridesReplaceAndAddKeys) {
   // The last of two overrides for one key wins.
   EXPECT_EQ(Parse(kConfig, {"run.threads=1", "run.threads=2"}).run.threads, 2);
   // An override can supply a block the file lacks.
-  const PipelineConfig m = Parse("corner_detector: {plugin: a}\nquad_classifier: {plugin: b}\n"
-                                 "triangulator: {plugin: c}\n",
-                                 {"inpainter.plugin=none"});
+  const PipelineConfig m = Parse(
+      "corner_detector: {plugin: a}\nquad_classifier: {plugin: b}\n"
+      "triangulator: {plugin: c}\n",
+      {"inpainter.plugin=none"});
   EXPECT_EQ(m.inpainter.plugin, "none");
 }
 
@@ -166,14 +151,14 @@ TEST(PipelineConfig, StructuralErrorsNameFileAndBlock) {
   std::string m = ErrorOf([&] { Parse(stages + "triangulatr: {plugin: x}\n"); });
   EXPECT_TRUE(Contains(m, "test.yaml: triangulatr: unknown block"));
 
-  m = ErrorOf([] {
-    Parse("corner_detector: {plugin: a}\nquad_classifier: {plugin: b}\ninpainter: {plugin: d}\n");
-  });
+  m = ErrorOf(
+      [] { Parse("corner_detector: {plugin: a}\nquad_classifier: {plugin: b}\ninpainter: {plugin: d}\n"); });
   EXPECT_TRUE(Contains(m, "test.yaml: triangulator: missing block"));
 
   m = ErrorOf([] {
-    Parse("corner_detector: {quality_level: 0.1}\nquad_classifier: {plugin: b}\n"
-          "triangulator: {plugin: c}\ninpainter: {plugin: d}\n");
+    Parse(
+        "corner_detector: {quality_level: 0.1}\nquad_classifier: {plugin: b}\n"
+        "triangulator: {plugin: c}\ninpainter: {plugin: d}\n");
   });
   EXPECT_TRUE(Contains(m, "test.yaml: corner_detector.plugin: missing plugin name"));
 
@@ -230,8 +215,9 @@ TEST(PipelineConfig, HashIgnoresFormattingButNotValues) {
   EXPECT_EQ(Parse(kConfig, {"run.fps=60"}).Hash(), a.Hash());
   // Any changed value changes the hash, whether in a stage or a module block.
   const std::string h = a.Hash();
-  for (const char* change : {"run.fps=61", "corner_detector.block_size=7", "corner_detector.plugin=harris",
-                             "candidate_quads.max_edge_px=71", "triangulator.new_key=1", "image.bayer=none"}) {
+  for (const char* change :
+       {"run.fps=61", "corner_detector.block_size=7", "corner_detector.plugin=harris",
+        "candidate_quads.max_edge_px=71", "triangulator.new_key=1", "image.bayer=none"}) {
     EXPECT_NE(Parse(kConfig, {change}).Hash(), h) << change;
   }
   // Where the config came from is not a setting.
@@ -254,9 +240,9 @@ TEST(PipelineConfig, CanonicalYamlRoundTrips) {
 TEST(PipelineConfig, CanonicalYamlKeepsAwkwardValuesAsStrings) {
   // Values that YAML would otherwise read as null, a list, a map, a comment
   // or a different scalar must come back as the same string.
-  for (const std::string v : {"", "~", "null", "Null", "true", "'q'", "\"dq\"", "- x", "[a, b]", "{a: 1}", "#x",
-                              "a #b", " lead", "trail ", "a: b", "0x1F", "1e3", "@at", "%pct", "*star", "&amp", "!tag",
-                              "|", ">", "?", "a\nb"}) {
+  for (const std::string v : {"",       "~",     "null", "Null",  "true",   "'q'",  "\"dq\"", "- x", "[a, b]",
+                              "{a: 1}", "#x",    "a #b", " lead", "trail ", "a: b", "0x1F",   "1e3", "@at",
+                              "%pct",   "*star", "&amp", "!tag",  "|",      ">",    "?",      "a\nb"}) {
     const PipelineConfig a = Parse(kConfig, {"triangulator.v=" + v});
     ASSERT_EQ(a.triangulator.options.back(), (std::pair<std::string, std::string>{"v", v}));
     const std::string canon = a.CanonicalYaml();
@@ -275,7 +261,7 @@ TEST(PipelineConfig, CanonicalYamlKeepsAwkwardValuesAsStrings) {
 
 TEST(PipelineConfig, LoadResolvesPluginPathAgainstTheFile) {
   namespace fs = std::filesystem;
-  const fs::path dir = fs::temp_directory_path() / ("suitcap-config-test-" + std::to_string(::getpid()));
+  const fs::path dir = testing::MakeTempDir("config");
   fs::create_directories(dir / "cfg");
   const fs::path file = dir / "cfg" / "run.yaml";
   std::ofstream(file) << kConfig;
@@ -289,7 +275,8 @@ TEST(PipelineConfig, LoadResolvesPluginPathAgainstTheFile) {
   std::ofstream(file) << std::string(kConfig).replace(std::string(kConfig).find("fps: 60"), 7, "fps: -3");
   EXPECT_TRUE(Contains(ErrorOf([&] { PipelineConfig::Load(file); }), file.string()));
   const fs::path missing = dir / "none.yaml";
-  EXPECT_TRUE(Contains(ErrorOf([&] { PipelineConfig::Load(missing); }), missing.string() + ": config file not found"));
+  EXPECT_TRUE(Contains(ErrorOf([&] { PipelineConfig::Load(missing); }),
+                       missing.string() + ": config file not found"));
   fs::remove_all(dir);
 }
 

@@ -13,18 +13,16 @@
 #include <set>
 
 #include "util/error.h"
+#include "util/testing.h"
 
 namespace suitcap {
 namespace {
 
-::testing::AssertionResult Contains(const std::string& text, const std::string& part) {
-  if (text.find(part) != std::string::npos) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
-}
+using suitcap::testing::Contains;
 
-constexpr int kCols = 8, kRows = 6;   // squares
-constexpr int kTexel = 40;            // texture pixels per square
-constexpr int kBorder = 40;           // grey texture margin around the board
+constexpr int kCols = 8, kRows = 6;  // squares
+constexpr int kTexel = 40;           // texture pixels per square
+constexpr int kBorder = 40;          // grey texture margin around the board
 constexpr uint8_t kWhite = 230, kBlack = 25, kBackground = 128;
 
 // Where the dark marker of every white square sits, as a fraction of the
@@ -54,8 +52,9 @@ Board MakeBoard(unsigned seed) {
       const bool white = (i + j) % 2 == 0;
       tex(r).setTo(white ? kWhite : kBlack);
       if (white) {
-        cv::circle(tex, cv::Point(r.x + static_cast<int>(kMarkU * kTexel), r.y + static_cast<int>(kMarkV * kTexel)),
-                   static_cast<int>(kMarkR * kTexel), cv::Scalar(kBlack), cv::FILLED, cv::LINE_AA);
+        cv::circle(
+            tex, cv::Point(r.x + static_cast<int>(kMarkU * kTexel), r.y + static_cast<int>(kMarkV * kTexel)),
+            static_cast<int>(kMarkR * kTexel), cv::Scalar(kBlack), cv::FILLED, cv::LINE_AA);
       }
     }
   }
@@ -64,8 +63,8 @@ Board MakeBoard(unsigned seed) {
   // along half-integer texture coordinates.
   const double x0 = kBorder - 0.5, y0 = kBorder - 0.5;
   const double x1 = x0 + kCols * kTexel, y1 = y0 + kRows * kTexel;
-  const cv::Point2f src[4] = {{float(x0), float(y0)}, {float(x1), float(y0)}, {float(x1), float(y1)},
-                              {float(x0), float(y1)}};
+  const cv::Point2f src[4] = {
+      {float(x0), float(y0)}, {float(x1), float(y0)}, {float(x1), float(y1)}, {float(x0), float(y1)}};
   const cv::Point2f dst[4] = {{30, 25}, {236, 33}, {229, 182}, {26, 170}};  // slight keystone
   const cv::Mat H = cv::getPerspectiveTransform(src, dst);
   Board b;
@@ -135,7 +134,9 @@ TEST(CandidateQuads, BoardHelperPutsCornersOnXJunctions) {
   for (int i = 1; i < kCols; ++i) {
     for (int j = 1; j < kRows; ++j) {
       const cv::Point2d c = b.grid[i][j];
-      auto at = [&](double dx, double dy) { return b.grey.at<uint8_t>(cvRound(c.y + dy), cvRound(c.x + dx)); };
+      auto at = [&](double dx, double dy) {
+        return b.grey.at<uint8_t>(cvRound(c.y + dy), cvRound(c.x + dx));
+      };
       const bool tl_white = (i - 1 + j - 1) % 2 == 0;
       const int tl = at(-5, -5), br = at(5, 5), tr = at(5, -5), bl = at(-5, 5);
       EXPECT_EQ(tl > 128, tl_white) << i << "," << j;
@@ -377,7 +378,8 @@ TEST(CandidateQuadOptions, BinderParsesAndValidates) {
   // Every option is described with its default.
   const auto d = b.Describe();
   EXPECT_EQ(d.size(), 17u);
-  const auto it = std::find_if(d.begin(), d.end(), [](const OptionDesc& x) { return x.name == "max_area_px2"; });
+  const auto it =
+      std::find_if(d.begin(), d.end(), [](const OptionDesc& x) { return x.name == "max_area_px2"; });
   ASSERT_NE(it, d.end());
   EXPECT_EQ(it->default_value, "3600");
 }

@@ -4,7 +4,6 @@
 #include "suit/suit.h"
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <cmath>
 #include <filesystem>
@@ -13,30 +12,14 @@
 #include <string>
 
 #include "util/error.h"
+#include "util/testing.h"
 
 namespace suitcap {
 namespace {
 
 using nlohmann::json;
-
-::testing::AssertionResult Contains(const std::string& text, const std::string& part) {
-  if (text.find(part) != std::string::npos) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
-}
-
-template <class F>
-std::string ErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "threw a non-suitcap exception: " << e.what();
-    return "";
-  }
-  ADD_FAILURE() << "did not throw";
-  return "";
-}
+using suitcap::testing::Contains;
+using suitcap::testing::ErrorOf;
 
 // Three coded white squares of a small checkerboard (square 30 mm), corner
 // ids row-major over the grid points they use:
@@ -91,8 +74,8 @@ TEST(Suit, ReadsAValidSuit) {
 TEST(Suit, LabelIsTheLabelingFunction) {
   const Suit s = Parse(ValidSuit());
   // l(code, i_q) = corners[i_q] of that code (clockwise from its top-left).
-  const std::array<std::pair<const char*, std::array<int, 4>>, 3> expected = {{
-      {"AB", {0, 1, 5, 4}}, {"CD", {6, 9, 8, 5}}, {"FE", {7, 6, 2, 3}}}};
+  const std::array<std::pair<const char*, std::array<int, 4>>, 3> expected = {
+      {{"AB", {0, 1, 5, 4}}, {"CD", {6, 9, 8, 5}}, {"FE", {7, 6, 2, 3}}}};
   for (const auto& [code, ids] : expected) {
     for (int i_q = 0; i_q < 4; ++i_q) EXPECT_EQ(s.Label(code, i_q), ids[i_q]) << code << " " << i_q;
   }
@@ -145,8 +128,7 @@ TEST(Suit, RestPositionsOnlyWhenEveryCornerHasOne) {
 }
 
 TEST(Suit, FromFileReadsAndNamesMissingFile) {
-  const auto dir = std::filesystem::temp_directory_path() / ("suitcap-suit-test-" + std::to_string(::getpid()));
-  std::filesystem::create_directories(dir);
+  const auto dir = testing::MakeTempDir("suit");
   const auto path = dir / "suit.json";
   std::ofstream(path) << ValidSuit().dump(2);
   EXPECT_EQ(Suit::FromFile(path).codes().size(), 3u);
@@ -160,7 +142,8 @@ TEST(Suit, FromFileReadsAndNamesMissingFile) {
 
 TEST(Suit, MalformedFilesNameTheField) {
   EXPECT_TRUE(Contains(ErrorOf([] { Suit::FromJson("{\"format\": ", "s.json"); }), "s.json: malformed JSON"));
-  EXPECT_TRUE(Contains(ErrorOf([] { Suit::FromJson("[1, 2]", "s.json"); }), "s.json: expected a JSON object"));
+  EXPECT_TRUE(
+      Contains(ErrorOf([] { Suit::FromJson("[1, 2]", "s.json"); }), "s.json: expected a JSON object"));
 
   json j = ValidSuit();
   j["format"] = "suitcap.capture";

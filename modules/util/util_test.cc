@@ -1,7 +1,6 @@
 // Unit tests of the util module: OptionBinder and the strict parsers behind
 // it, FormatDouble, atomic files, ReadFile, Progress lines, error formatting.
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -16,27 +15,19 @@
 #include "util/error.h"
 #include "util/options.h"
 #include "util/progress.h"
+#include "util/testing.h"
 
 namespace suitcap {
 namespace {
 
 namespace fs = std::filesystem;
-// EXPECT_TRUE(Contains(text, part)) with both strings shown on failure.
-::testing::AssertionResult Contains(const std::string& text, const std::string& part) {
-  if (text.find(part) != std::string::npos) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << "'" << text << "' does not contain '" << part << "'";
-}
+using suitcap::testing::Contains;
+using suitcap::testing::ErrorOf;
 
 // A fresh, empty directory per test, removed afterwards.
 class TempDir {
  public:
-  TempDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = fs::temp_directory_path() /
-            ("suitcap-util-test-" + std::to_string(::getpid()) + "-" + info->name());
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
+  TempDir() : path_(testing::MakeTempDir("util")) {}
   ~TempDir() {
     std::error_code ec;
     fs::remove_all(path_, ec);
@@ -59,28 +50,13 @@ std::string Slurp(const fs::path& p) {
   return std::string(std::istreambuf_iterator<char>(in), {});
 }
 
-// Expects `f` to throw suitcap::Error and returns its message.
-template <class F>
-std::string ErrorOf(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "threw a non-suitcap exception: " << e.what();
-    return "";
-  }
-  ADD_FAILURE() << "did not throw";
-  return "";
-}
-
 // ---------------------------------------------------------------------------
 // OptionBinder
 
 struct DemoOptions {
-  int block_size = 5;         // odd, >= 3
-  double quality = 0.01;      // in (0, 1]
-  double scale = 70;          // formats as "70", not "7e+01"
+  int block_size = 5;     // odd, >= 3
+  double quality = 0.01;  // in (0, 1]
+  double scale = 70;      // formats as "70", not "7e+01"
   bool refine = true;
   std::string mode = "fast";
 
@@ -135,8 +111,11 @@ TEST(OptionBinder, EmptyValuesGiveDefaults) {
 }
 
 TEST(OptionBinder, ParsesEveryType) {
-  const DemoOptions o = DemoBinder().Parse(
-      {{"block_size", "7"}, {"quality", "0.25"}, {"scale", "-1.5e3"}, {"refine", "false"}, {"mode", "slow x"}});
+  const DemoOptions o = DemoBinder().Parse({{"block_size", "7"},
+                                            {"quality", "0.25"},
+                                            {"scale", "-1.5e3"},
+                                            {"refine", "false"},
+                                            {"mode", "slow x"}});
   EXPECT_EQ(o.block_size, 7);
   EXPECT_EQ(o.quality, 0.25);
   EXPECT_EQ(o.scale, -1500.0);
@@ -163,23 +142,43 @@ TEST(OptionBinder, UnknownKeyNamesKeyAndListsKnownKeys) {
 }
 
 TEST(OptionBinder, BadValueNamesKeyExpectationAndText) {
-  EXPECT_TRUE(Contains(ErrorOf([] { DemoBinder().Parse({{"block_size", "abc"}}); }), "option 'block_size': expected an integer, got 'abc'"));
-  EXPECT_TRUE(Contains(ErrorOf([] { DemoBinder().Parse({{"block_size", "5.0"}}); }), "expected an integer, got '5.0'"));
-  EXPECT_TRUE(Contains(ErrorOf([] { DemoBinder().Parse({{"quality", "0.1x"}}); }), "option 'quality': expected a finite number, got '0.1x'"));
-  EXPECT_TRUE(Contains(ErrorOf([] { DemoBinder().Parse({{"refine", "maybe"}}); }), "option 'refine': expected true or false, got 'maybe'"));
+  EXPECT_TRUE(Contains(ErrorOf([] {
+                         DemoBinder().Parse({{"block_size", "abc"}});
+                       }),
+                       "option 'block_size': expected an integer, got 'abc'"));
+  EXPECT_TRUE(Contains(ErrorOf([] {
+                         DemoBinder().Parse({{"block_size", "5.0"}});
+                       }),
+                       "expected an integer, got '5.0'"));
+  EXPECT_TRUE(Contains(ErrorOf([] {
+                         DemoBinder().Parse({{"quality", "0.1x"}});
+                       }),
+                       "option 'quality': expected a finite number, got '0.1x'"));
+  EXPECT_TRUE(Contains(ErrorOf([] {
+                         DemoBinder().Parse({{"refine", "maybe"}});
+                       }),
+                       "option 'refine': expected true or false, got 'maybe'"));
 }
 
 TEST(OptionBinder, RejectsNanAndInfinity) {
   for (const char* text : {"nan", "NaN", "-nan", "inf", "-inf", "Infinity", "1e999"}) {
-    EXPECT_TRUE(Contains(ErrorOf([&] { DemoBinder().Parse({{"scale", text}}); }), "expected a finite number, got '" + std::string(text) + "'"))
+    EXPECT_TRUE(Contains(ErrorOf([&] {
+                           DemoBinder().Parse({{"scale", text}});
+                         }),
+                         "expected a finite number, got '" + std::string(text) + "'"))
         << text;
   }
 }
 
 TEST(OptionBinder, CheckFailureMessageIsPropagated) {
-  EXPECT_EQ(ErrorOf([] { DemoBinder().Parse({{"block_size", "4"}}); }),
+  EXPECT_EQ(ErrorOf([] {
+              DemoBinder().Parse({{"block_size", "4"}});
+            }),
             "option 'block_size': expected an odd integer >= 3, got 4");
-  EXPECT_TRUE(Contains(ErrorOf([] { DemoBinder().Parse({{"quality", "0"}}); }), "'quality': must be in (0, 1]"));
+  EXPECT_TRUE(Contains(ErrorOf([] {
+                         DemoBinder().Parse({{"quality", "0"}});
+                       }),
+                       "'quality': must be in (0, 1]"));
 }
 
 // ---------------------------------------------------------------------------
@@ -214,8 +213,8 @@ TEST(ParseFiniteDouble, AcceptsWholeFiniteNumbersOnly) {
   EXPECT_TRUE(ParseFiniteDouble("+1.25", &v));
   EXPECT_EQ(v, 1.25);
   v = 99;
-  for (const char* bad : {"", " 1", "1 ", "1.5.2", "1,5", "abc", "nan", "inf", "-inf", "1e400", "0x1p3",
-                          "+-1"}) {
+  for (const char* bad :
+       {"", " 1", "1 ", "1.5.2", "1,5", "abc", "nan", "inf", "-inf", "1e400", "0x1p3", "+-1"}) {
     EXPECT_FALSE(ParseFiniteDouble(bad, &v)) << "'" << bad << "'";
   }
   EXPECT_EQ(v, 99) << "a failed parse must not change the value";

@@ -17,9 +17,7 @@
 namespace suitcap::testing {
 namespace {
 
-std::vector<std::string> PluginsOf(Stage stage) {
-  return PluginRegistry({PluginDir()}).Names(stage);
-}
+std::vector<std::string> PluginsOf(Stage stage) { return PluginRegistry({PluginDir()}).Names(stage); }
 
 struct MatchStats {
   int visible = 0, matched = 0, false_pos = 0;
@@ -270,7 +268,8 @@ TEST_P(TriangulatorConformance, RejectsBadInput) {
   auto tri = Make();
   const Rig rig = CaptureRig();
   EXPECT_THROW(tri->Triangulate(rig, {{1, 99, Eigen::Vector2d(1, 1)}, {1, 0, Eigen::Vector2d(1, 1)}}), Error);
-  EXPECT_THROW(tri->Triangulate(rig, {{1, 0, Eigen::Vector2d(NAN, 1)}, {1, 1, Eigen::Vector2d(1, 1)}}), Error);
+  EXPECT_THROW(tri->Triangulate(rig, {{1, 0, Eigen::Vector2d(NAN, 1)}, {1, 1, Eigen::Vector2d(1, 1)}}),
+               Error);
   EXPECT_TRUE(tri->Triangulate(rig, {{1, 0, Eigen::Vector2d(100, 100)}}).empty());  // one camera
 }
 
@@ -344,8 +343,7 @@ TEST_P(InpainterConformance, RejectsOutOfRangeIds) {
   EXPECT_THROW(inp->Inpaint(in), Error);
 }
 
-INSTANTIATE_TEST_SUITE_P(AllPlugins, InpainterConformance,
-                         ::testing::ValuesIn(PluginsOf(Stage::kInpainter)));
+INSTANTIATE_TEST_SUITE_P(AllPlugins, InpainterConformance, ::testing::ValuesIn(PluginsOf(Stage::kInpainter)));
 
 }  // namespace
 }  // namespace suitcap::testing

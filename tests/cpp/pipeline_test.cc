@@ -1,4 +1,6 @@
 // The pipeline on the rendered studio capture, its files, and bad input.
+#include "pipeline/pipeline.h"
+
 #include <ezc3d/ezc3d_all.h>
 #include <gtest/gtest.h>
 
@@ -6,9 +8,9 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "pipeline/pipeline.h"
 #include "test_support.h"
 #include "util/atomic_file.h"
+#include "util/testing.h"
 
 namespace suitcap::testing {
 namespace {
@@ -26,18 +28,9 @@ PipelineConfig Config(const std::vector<std::string>& overrides = {}) {
 
 // Copies the capture so a test can damage it.
 fs::path CopyCapture(const std::string& name) {
-  const fs::path dst = TempDir(name);
+  const fs::path dst = MakeTempDir(name);
   fs::copy(CaptureDir(), dst, fs::copy_options::recursive);
   return dst;
-}
-
-std::string Message(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
 }
 
 // Whole run: labeled 3D points against the capture's truth. Bounds: the
@@ -48,7 +41,7 @@ TEST(Pipeline, ClassicRunLabelsAndTriangulatesTheCapture) {
   const Pipeline pipeline(Config({"run.overlays=none"}), reg);
   const Capture cap = OpenCapture(CaptureDir());
   RunOptions ro;
-  ro.out_dir = TempDir("run");
+  ro.out_dir = MakeTempDir("run");
   ro.quiet = true;
   const RunSummary s = RunCapture(pipeline, cap, ro);
   EXPECT_EQ(s.images, 8);
@@ -106,7 +99,7 @@ TEST(Pipeline, ClassicRunLabelsAndTriangulatesTheCapture) {
   }
 
   // Re-running into the same directory refuses to clobber it...
-  EXPECT_NE(Message([&] { RunCapture(pipeline, cap, ro); }).find("--resume"), std::string::npos);
+  EXPECT_NE(ErrorOf([&] { RunCapture(pipeline, cap, ro); }).find("--resume"), std::string::npos);
   // ...resuming reuses every image result and gives the same points...
   RunOptions again = ro;
   again.resume = true;
@@ -127,10 +120,12 @@ TEST(Pipeline, C3dRoundTripWithMoreThan255Labels) {
   r.xyz.resize(3 * 3 * 1487);
   r.state.resize(3 * 1487);
   for (size_t i = 0; i < r.state.size(); ++i) {
-    r.state[i] = i % 7 == 0 ? VertexState::kMissing : (i % 11 == 0 ? VertexState::kFilled : VertexState::kObserved);
-    for (int k = 0; k < 3; ++k) r.xyz[3 * i + k] = r.state[i] == VertexState::kMissing ? NAN : 0.25 * i + 100 * k - 7;
+    r.state[i] =
+        i % 7 == 0 ? VertexState::kMissing : (i % 11 == 0 ? VertexState::kFilled : VertexState::kObserved);
+    for (int k = 0; k < 3; ++k)
+      r.xyz[3 * i + k] = r.state[i] == VertexState::kMissing ? NAN : 0.25 * i + 100 * k - 7;
   }
-  const fs::path p = TempDir("c3d") / "t.c3d";
+  const fs::path p = MakeTempDir("c3d") / "t.c3d";
   WriteC3d(p, r, 30);
   const ezc3d::c3d c(p.string());
   EXPECT_EQ(c.parameters().group("POINT").parameter("UNITS").valuesAsString()[0], "mm");
@@ -164,9 +159,9 @@ TEST(Pipeline, BadImagesNameTheFileAndLeaveNoSummary) {
     const fs::path dir = CopyCapture("corrupt");
     WriteFileAtomic(dir / "images/cam00/000000.png", "definitely not a png");
     RunOptions ro;
-    ro.out_dir = TempDir("out-corrupt");
+    ro.out_dir = MakeTempDir("out-corrupt");
     ro.quiet = true;
-    const std::string m = Message([&] { RunCapture(pipeline, OpenCapture(dir), ro); });
+    const std::string m = ErrorOf([&] { RunCapture(pipeline, OpenCapture(dir), ro); });
     EXPECT_NE(m.find("images/cam00/000000.png: cannot decode image"), std::string::npos) << m;
     EXPECT_FALSE(fs::exists(ro.out_dir / "summary.json"));
     EXPECT_FALSE(fs::exists(ro.out_dir / "images/cam00/000000.json"));
@@ -176,16 +171,17 @@ TEST(Pipeline, BadImagesNameTheFileAndLeaveNoSummary) {
     const cv::Mat small(100, 120, CV_8UC1, cv::Scalar(0));
     cv::imwrite((dir / "images/cam00/000000.png").string(), small);
     RunOptions ro;
-    ro.out_dir = TempDir("out-wrongsize");
+    ro.out_dir = MakeTempDir("out-wrongsize");
     ro.quiet = true;
-    const std::string m = Message([&] { RunCapture(pipeline, OpenCapture(dir), ro); });
-    EXPECT_NE(m.find("cam00/000000.png: image is 120x100 but camera model cam00 says"), std::string::npos) << m;
+    const std::string m = ErrorOf([&] { RunCapture(pipeline, OpenCapture(dir), ro); });
+    EXPECT_NE(m.find("cam00/000000.png: image is 120x100 but camera model cam00 says"), std::string::npos)
+        << m;
     EXPECT_FALSE(fs::exists(ro.out_dir / "summary.json"));
   }
   {
     const fs::path dir = CopyCapture("missing");
     fs::remove(dir / "images/cam03/000001.png");
-    const std::string m = Message([&] { OpenCapture(dir); });
+    const std::string m = ErrorOf([&] { OpenCapture(dir); });
     EXPECT_NE(m.find("cam03/000001.png: missing image"), std::string::npos) << m;
   }
 }
@@ -198,30 +194,34 @@ TEST(Pipeline, BadRigAndSuitNameTheFile) {
     const size_t lb = text.find('[', pos);
     text.replace(lb + 1, text.find(',', lb) - lb - 1, "nan");
     WriteFileAtomic(dir / "rig/cam01.cameramodel", text);
-    const std::string m = Message([&] { OpenCapture(dir); });
+    const std::string m = ErrorOf([&] { OpenCapture(dir); });
     EXPECT_NE(m.find("cam01.cameramodel"), std::string::npos) << m;
   }
   {
     const fs::path dir = CopyCapture("badsuit");
     WriteFileAtomic(dir / "suit.json", R"({"format": "suitcap.suit", "version": 1, "alphabet": "AB",
       "num_corners": 4, "codes": [{"code": "AZ", "corners": [0, 1, 2, 3]}]})");
-    const std::string m = Message([&] { OpenCapture(dir); });
+    const std::string m = ErrorOf([&] { OpenCapture(dir); });
     EXPECT_NE(m.find("suit.json: codes[0].code"), std::string::npos) << m;
   }
-  EXPECT_NE(Message([&] { Rig::FromDirectory("/nonexistent/rig"); }).find("/nonexistent/rig: rig directory not found"),
+  EXPECT_NE(ErrorOf([&] {
+              Rig::FromDirectory("/nonexistent/rig");
+            }).find("/nonexistent/rig: rig directory not found"),
             std::string::npos);
 }
 
 TEST(Pipeline, ConfigErrorsNameFileBlockAndKey) {
   const PluginRegistry reg = BuiltPlugins();
   const fs::path cfg = SourceDir() / "configs/classic-shitomasi.yaml";
-  std::string m = Message([&] { Pipeline(PipelineConfig::Load(cfg, {"corner_detector.plugin=sift"}), reg); });
+  std::string m = ErrorOf([&] { Pipeline(PipelineConfig::Load(cfg, {"corner_detector.plugin=sift"}), reg); });
   EXPECT_NE(m.find("classic-shitomasi.yaml: corner_detector: no corner_detector plugin named 'sift'"),
-            std::string::npos) << m;
-  m = Message([&] { Pipeline(PipelineConfig::Load(cfg, {"corner_detector.block_size=4.5"}), reg); });
+            std::string::npos)
+      << m;
+  m = ErrorOf([&] { Pipeline(PipelineConfig::Load(cfg, {"corner_detector.block_size=4.5"}), reg); });
   EXPECT_NE(m.find("corner_detector: plugin 'shitomasi' (corner_detector): option 'block_size'"),
-            std::string::npos) << m;
-  m = Message([&] { Pipeline(PipelineConfig::Load(cfg, {"triangulator.max_mean_reproj_px=-1"}), reg); });
+            std::string::npos)
+      << m;
+  m = ErrorOf([&] { Pipeline(PipelineConfig::Load(cfg, {"triangulator.max_mean_reproj_px=-1"}), reg); });
   EXPECT_NE(m.find("triangulator: plugin 'ransac'"), std::string::npos) << m;
 }
 

@@ -9,25 +9,17 @@
 #include "plugin/plugin_registry.h"
 #include "test_support.h"
 #include "util/atomic_file.h"
+#include "util/testing.h"
 
 namespace suitcap::testing {
 namespace {
 
 namespace fs = std::filesystem;
 
-std::string Message(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
-
 // A plugin dir holding `library` (copied from the broken-plugin build dir or
 // the real one) and a manifest with the given fields.
 fs::path DirWith(const std::string& name, const fs::path& library, const nlohmann::json& manifest) {
-  const fs::path dir = TempDir("plugins-" + name);
+  const fs::path dir = MakeTempDir("plugins-" + name);
   if (!library.empty()) fs::copy_file(library, dir / library.filename());
   WriteFileAtomic(dir / (name + ".suitcap-plugin.json"), manifest.dump());
   return dir;
@@ -35,9 +27,14 @@ fs::path DirWith(const std::string& name, const fs::path& library, const nlohman
 
 nlohmann::json Manifest(const std::string& name, const std::string& library, int abi = 1,
                         const std::string& version = "0.0.1", const std::string& stage = "corner_detector") {
-  return {{"format", "suitcap.plugin-manifest"}, {"version", 1},      {"abi", abi},
-          {"name", name},                        {"stage", stage},    {"plugin_version", version},
-          {"library", library},                  {"options", nlohmann::json::array()}};
+  return {{"format", "suitcap.plugin-manifest"},
+          {"version", 1},
+          {"abi", abi},
+          {"name", name},
+          {"stage", stage},
+          {"plugin_version", version},
+          {"library", library},
+          {"options", nlohmann::json::array()}};
 }
 
 TEST(PluginLoader, ListsTheShippedPluginsFromManifests) {
@@ -57,13 +54,13 @@ TEST(PluginLoader, ListingLoadsNothing) {
   const fs::path dir = DirWith("ghost", "", Manifest("ghost", "suitcap_ghost.so"));
   const PluginRegistry reg({dir});
   EXPECT_EQ(reg.Names(Stage::kCornerDetector), std::vector<std::string>{"ghost"});
-  EXPECT_NE(Message([&] { reg.CreateCornerDetector("ghost", {}); }).find("plugin library not found"),
+  EXPECT_NE(ErrorOf([&] { reg.CreateCornerDetector("ghost", {}); }).find("plugin library not found"),
             std::string::npos);
 }
 
 TEST(PluginLoader, UnknownPluginListsAvailable) {
   const PluginRegistry reg({PluginDir()});
-  const std::string m = Message([&] { reg.CreateCornerDetector("sift", {}); });
+  const std::string m = ErrorOf([&] { reg.CreateCornerDetector("sift", {}); });
   EXPECT_NE(m.find("no corner_detector plugin named 'sift'"), std::string::npos) << m;
   EXPECT_NE(m.find("harris, shitomasi"), std::string::npos) << m;
 }
@@ -71,14 +68,14 @@ TEST(PluginLoader, UnknownPluginListsAvailable) {
 TEST(PluginLoader, LibraryWithoutEntryPoint) {
   const fs::path lib = BrokenPluginDir() / "suitcap_test_noentry.so";
   const PluginRegistry reg({DirWith("noentry", lib, Manifest("noentry", lib.filename()))});
-  const std::string m = Message([&] { reg.CreateCornerDetector("noentry", {}); });
+  const std::string m = ErrorOf([&] { reg.CreateCornerDetector("noentry", {}); });
   EXPECT_NE(m.find("not a suitcap plugin"), std::string::npos) << m;
 }
 
 TEST(PluginLoader, AbiMismatchInTable) {
   const fs::path lib = BrokenPluginDir() / "suitcap_test_badabi.so";
   const PluginRegistry reg({DirWith("badabi", lib, Manifest("badabi", lib.filename()))});
-  const std::string m = Message([&] { reg.CreateCornerDetector("badabi", {}); });
+  const std::string m = ErrorOf([&] { reg.CreateCornerDetector("badabi", {}); });
   EXPECT_NE(m.find("ABI mismatch"), std::string::npos) << m;
   EXPECT_NE(m.find("999"), std::string::npos) << m;
 }
@@ -86,21 +83,21 @@ TEST(PluginLoader, AbiMismatchInTable) {
 TEST(PluginLoader, AbiMismatchInManifest) {
   const fs::path lib = PluginDir() / "suitcap_harris.so";
   const PluginRegistry reg({DirWith("harris2", lib, Manifest("harris", lib.filename(), 2, "1.0.0"))});
-  const std::string m = Message([&] { reg.CreateCornerDetector("harris", {}); });
+  const std::string m = ErrorOf([&] { reg.CreateCornerDetector("harris", {}); });
   EXPECT_NE(m.find("ABI mismatch: manifest"), std::string::npos) << m;
 }
 
 TEST(PluginLoader, PluginRefusingHostAbi) {
   const fs::path lib = BrokenPluginDir() / "suitcap_test_refuse.so";
   const PluginRegistry reg({DirWith("refuse", lib, Manifest("refuse", lib.filename()))});
-  const std::string m = Message([&] { reg.CreateCornerDetector("refuse", {}); });
+  const std::string m = ErrorOf([&] { reg.CreateCornerDetector("refuse", {}); });
   EXPECT_NE(m.find("refused host ABI version 1"), std::string::npos) << m;
 }
 
 TEST(PluginLoader, StaleManifest) {
   const fs::path lib = PluginDir() / "suitcap_harris.so";
   const PluginRegistry reg({DirWith("stale", lib, Manifest("harris", lib.filename(), 1, "0.9.0"))});
-  const std::string m = Message([&] { reg.CreateCornerDetector("harris", {}); });
+  const std::string m = ErrorOf([&] { reg.CreateCornerDetector("harris", {}); });
   EXPECT_NE(m.find("stale manifest"), std::string::npos) << m;
 }
 
@@ -109,44 +106,45 @@ TEST(PluginLoader, WrongStageInManifestIsCaught) {
   const fs::path lib = PluginDir() / "suitcap_harris.so";
   const PluginRegistry reg(
       {DirWith("wrongstage", lib, Manifest("harris", lib.filename(), 1, "1.0.0", "quad_classifier"))});
-  const std::string m = Message([&] { reg.CreateQuadClassifier("harris", {}); });
+  const std::string m = ErrorOf([&] { reg.CreateQuadClassifier("harris", {}); });
   EXPECT_NE(m.find("stale manifest"), std::string::npos) << m;
 }
 
 TEST(PluginLoader, MalformedManifestNamesTheFile) {
-  const fs::path dir = TempDir("badmanifest");
+  const fs::path dir = MakeTempDir("badmanifest");
   WriteFileAtomic(dir / "x.suitcap-plugin.json", "{ not json");
-  const std::string m = Message([&] { PluginRegistry reg({dir}); });
+  const std::string m = ErrorOf([&] { PluginRegistry reg({dir}); });
   EXPECT_NE(m.find((dir / "x.suitcap-plugin.json").string()), std::string::npos) << m;
   WriteFileAtomic(dir / "x.suitcap-plugin.json", Manifest("x", "x.so", 1, "1", "painter").dump());
-  const std::string m2 = Message([&] { PluginRegistry reg({dir}); });
+  const std::string m2 = ErrorOf([&] { PluginRegistry reg({dir}); });
   EXPECT_NE(m2.find("stage"), std::string::npos) << m2;
 }
 
 TEST(PluginLoader, OptionsAreValidatedWithTheirKey) {
   const PluginRegistry reg({PluginDir()});
-  std::string m = Message([&] { reg.CreateCornerDetector("harris", {{"blocksize", "3"}}); });
+  std::string m = ErrorOf([&] { reg.CreateCornerDetector("harris", {{"blocksize", "3"}}); });
   EXPECT_NE(m.find("option 'blocksize': unknown option"), std::string::npos) << m;
   EXPECT_NE(m.find("block_size"), std::string::npos) << m;  // lists the known ones
-  m = Message([&] { reg.CreateCornerDetector("harris", {{"block_size", "three"}}); });
+  m = ErrorOf([&] { reg.CreateCornerDetector("harris", {{"block_size", "three"}}); });
   EXPECT_NE(m.find("option 'block_size': expected an integer, got 'three'"), std::string::npos) << m;
-  m = Message([&] { reg.CreateCornerDetector("harris", {{"aperture", "4"}}); });
+  m = ErrorOf([&] { reg.CreateCornerDetector("harris", {{"aperture", "4"}}); });
   EXPECT_NE(m.find("'aperture': must be 1, 3, 5 or 7"), std::string::npos) << m;
-  m = Message([&] { reg.CreateCornerDetector("harris", {{"quality_level", "nan"}}); });
+  m = ErrorOf([&] { reg.CreateCornerDetector("harris", {{"quality_level", "nan"}}); });
   EXPECT_NE(m.find("expected a finite number"), std::string::npos) << m;
   EXPECT_NO_THROW(reg.CreateCornerDetector("harris", {{"block_size", "7"}}));
 }
 
 TEST(PluginLoader, ExceptionsInsidePluginsBecomeErrors) {
   const PluginRegistry reg({BrokenPluginDir()});
-  std::string m = Message([&] { reg.CreateCornerDetector("test_throws", {{"fail_create", "true"}}); });
+  std::string m = ErrorOf([&] { reg.CreateCornerDetector("test_throws", {{"fail_create", "true"}}); });
   EXPECT_NE(m.find("deliberate failure in constructor"), std::string::npos) << m;
-  m = Message([&] { reg.CreateCornerDetector("test_throws", {{"must_be_positive", "0"}}); });
+  m = ErrorOf([&] { reg.CreateCornerDetector("test_throws", {{"must_be_positive", "0"}}); });
   EXPECT_NE(m.find("must_be_positive"), std::string::npos) << m;
   auto det = reg.CreateCornerDetector("test_throws", {});
   const cv::Mat img(10, 10, CV_8UC1, cv::Scalar(0));
-  m = Message([&] { det->Detect(img); });
-  EXPECT_NE(m.find("plugin 'test_throws' (corner_detector): deliberate failure in Detect"), std::string::npos) << m;
+  m = ErrorOf([&] { det->Detect(img); });
+  EXPECT_NE(m.find("plugin 'test_throws' (corner_detector): deliberate failure in Detect"), std::string::npos)
+      << m;
 }
 
 TEST(PluginLoader, FirstDirectoryOnTheSearchPathWins) {
@@ -177,7 +175,7 @@ TEST(PluginLoader, ConcurrentCreationLoadsOnce) {
   std::vector<std::thread> threads;
   std::atomic<int> ok{0};
   for (int i = 0; i < 8; ++i) {
-    threads.emplace_back([&] {
+    threads.emplace_back([&, i] {
       auto det = reg.CreateCornerDetector(i % 2 ? "harris" : "shitomasi", {});
       const cv::Mat img(64, 64, CV_8UC1, cv::Scalar(90));
       if (det->Detect(img).empty()) ++ok;
@@ -191,7 +189,8 @@ TEST(PluginLoader, GeneratedManifestMatchesLibrary) {
   for (const char* name : {"harris", "shitomasi", "tesseract", "ransac", "dlt", "none"}) {
     const fs::path lib = PluginDir() / (std::string("suitcap_") + name + ".so");
     const PluginManifest from_lib = DescribeLibrary(lib);
-    const PluginManifest from_file = ReadManifest(PluginDir() / (std::string("suitcap_") + name + ".suitcap-plugin.json"));
+    const PluginManifest from_file =
+        ReadManifest(PluginDir() / (std::string("suitcap_") + name + ".suitcap-plugin.json"));
     EXPECT_EQ(from_lib.name, from_file.name);
     EXPECT_EQ(from_lib.version, from_file.version);
     ASSERT_EQ(from_lib.options.size(), from_file.options.size());

@@ -2,7 +2,6 @@
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
-#include <random>
 
 #include "util/atomic_file.h"
 
@@ -12,15 +11,6 @@ std::filesystem::path CaptureDir() { return SUITCAP_TEST_CAPTURE; }
 std::filesystem::path PluginDir() { return SUITCAP_TEST_PLUGIN_DIR; }
 std::filesystem::path BrokenPluginDir() { return SUITCAP_TEST_BROKEN_PLUGIN_DIR; }
 std::filesystem::path SourceDir() { return SUITCAP_SOURCE_DIR; }
-
-std::filesystem::path TempDir(const std::string& name) {
-  std::random_device rd;
-  const auto dir = std::filesystem::temp_directory_path() /
-                   ("suitcap-test-" + name + "-" + std::to_string(rd()));
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
-  return dir;
-}
 
 static std::string FrameName(int frame) {
   char buf[16];
@@ -33,8 +23,8 @@ ImageTruth ReadImageTruth(const std::string& camera, int frame) {
       ReadFile(CaptureDir() / "truth" / "images" / camera / (FrameName(frame) + ".json")));
   ImageTruth t;
   for (const auto& c : j.at("corners")) {
-    t.corners.push_back({c.at("id").get<int>(), Eigen::Vector2d(c.at("xy")[0], c.at("xy")[1]),
-                         c.at("visible").get<bool>()});
+    t.corners.push_back(
+        {c.at("id").get<int>(), Eigen::Vector2d(c.at("xy")[0], c.at("xy")[1]), c.at("visible").get<bool>()});
   }
   for (const auto& s : j.at("squares")) {
     t.squares.push_back({s.at("code").get<std::string>(), s.at("corners").get<std::array<int, 4>>(),
@@ -44,7 +34,8 @@ ImageTruth ReadImageTruth(const std::string& camera, int frame) {
 }
 
 std::map<int, Eigen::Vector3d> ReadFrameTruth(int frame) {
-  const auto j = nlohmann::json::parse(ReadFile(CaptureDir() / "truth" / "frames" / (FrameName(frame) + ".json")));
+  const auto j =
+      nlohmann::json::parse(ReadFile(CaptureDir() / "truth" / "frames" / (FrameName(frame) + ".json")));
   std::map<int, Eigen::Vector3d> out;
   for (const auto& c : j.at("corners")) {
     out[c.at("id").get<int>()] = Eigen::Vector3d(c.at("xyz_mm")[0], c.at("xyz_mm")[1], c.at("xyz_mm")[2]);

@@ -18,8 +18,6 @@ std::filesystem::path CaptureDir();
 std::filesystem::path PluginDir();
 std::filesystem::path BrokenPluginDir();
 std::filesystem::path SourceDir();
-// A fresh empty directory under the system temp dir.
-std::filesystem::path TempDir(const std::string& name);
 
 // One image's truth (truth/images/<cam>/<frame>.json).
 struct ImageTruth {
