@@ -13,9 +13,11 @@
 #include <exception>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <random>
 #include <string>
 #include <system_error>
+#include <vector>
 
 #include "util/error.h"
 
@@ -46,12 +48,34 @@ std::string ErrorOf(F&& f) {
 // A fresh, empty directory under the system temp dir, unique to this process
 // and call (suitcap-test-<name>-<pid>-<random>). The caller removes it, if at
 // all.
+// Removes every MakeTempDir directory when the test process exits.
+class TempDirRegistry {
+ public:
+  static TempDirRegistry& Get() {
+    static TempDirRegistry registry;
+    return registry;
+  }
+  void Add(const std::filesystem::path& dir) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    dirs_.push_back(dir);
+  }
+  ~TempDirRegistry() {
+    std::error_code ec;
+    for (const auto& d : dirs_) std::filesystem::remove_all(d, ec);
+  }
+
+ private:
+  std::mutex mutex_;
+  std::vector<std::filesystem::path> dirs_;
+};
+
 inline std::filesystem::path MakeTempDir(const std::string& name) {
   std::random_device rd;
   const auto dir = std::filesystem::temp_directory_path() /
                    ("suitcap-test-" + name + "-" + std::to_string(::getpid()) + "-" + std::to_string(rd()));
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
+  TempDirRegistry::Get().Add(dir);
   return dir;
 }
 
