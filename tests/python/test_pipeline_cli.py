@@ -170,19 +170,8 @@ def test_bad_config_names_file_block_and_key(small_capture, tmp_path):
     cfg = tmp_path / "bad.yaml"
     cfg.write_text((CONFIGS / "classic-shitomasi.yaml").read_text().replace("plugin: shitomasi", "plugin: sift"))
     out = tmp_path / "o1"
-    proc = suitcap_run(
-        "--config",
-        cfg,
-        "--rig",
-        small_capture / "rig",
-        "--suit",
-        small_capture / "suit.json",
-        "--images",
-        small_capture / "images/{camera}/{frame}.png",
-        "--out",
-        out,
-        check=False,
-    )
+    # An absolute config path replaces the configs/ folder in run_capture.
+    proc = run_capture(small_capture, out, config=cfg, check=False)
     _fails(proc, "bad.yaml: corner_detector: no corner_detector plugin named 'sift'", "available: harris, shitomasi")
     assert not out.exists()
     _fails(
@@ -194,19 +183,7 @@ def test_bad_config_names_file_block_and_key(small_capture, tmp_path):
         "candidate_quads: option 'max_edge': unknown option",
     )
     cfg.write_text("corner_detector: [oops\n")
-    proc = suitcap_run(
-        "--config",
-        cfg,
-        "--rig",
-        small_capture / "rig",
-        "--suit",
-        small_capture / "suit.json",
-        "--images",
-        "x/{camera}/{frame}.png",
-        "--out",
-        tmp_path / "o4",
-        check=False,
-    )
+    proc = run_capture(small_capture, tmp_path / "o4", config=cfg, check=False)
     _fails(proc, "bad.yaml: malformed YAML")
 
 
