@@ -81,22 +81,99 @@ def _run_synth(a: argparse.Namespace) -> int:
 # eval
 # --------------------------------------------------------------------------
 def _add_eval(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--capture", required=True, help="capture folder (with truth/)")
+    p.add_argument(
+        "--truth", "--capture", dest="truth", required=True, help="capture folder with truth/ (--capture: old name)"
+    )
     p.add_argument("--run", required=True, help="pipeline output folder")
     p.add_argument("--json", help="write the full result JSON here (atomically)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--c3d", help="C3D to score (fitted model / hole filling); default RUN/trajectories.c3d if present")
+    g.add_argument("--no-c3d", action="store_true", help="do not score a C3D")
 
 
 def _run_eval(a: argparse.Namespace) -> int:
     from . import eval as E
 
-    r = E.evaluate(a.capture, a.run)
+    try:
+        r = E.evaluate(a.truth, a.run, c3d=None if a.no_c3d else (a.c3d or "auto"))
+    except E.EvalError as e:
+        print(f"suitcap eval: {e}", file=sys.stderr)
+        return 1
     print(E.format_table(r))
     if a.json:
         E.write_json_atomic(a.json, r)
     return 0
 
 
+# --------------------------------------------------------------------------
+# studio
+# --------------------------------------------------------------------------
+def _add_studio(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", default="demo", help="tiny | demo | bench (docs/studio.md)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output capture folder")
+    p.add_argument("--config", help="YAML file of parameters overriding the preset")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one parameter (VALUE is YAML, e.g. --set cameras=4 --set crop=[800,600]); repeatable",
+    )
+    p.add_argument("--styles-file", action="append", default=[], help="user glyph styles (TTF/OTF or YAML), repeatable")
+    p.add_argument("--list", action="store_true", help="print the preset's resolved parameters and exit")
+    p.add_argument("--force", action="store_true", help="replace a studio capture in a non-empty output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _run_studio(a: argparse.Namespace) -> int:
+    import json
+
+    import yaml
+
+    from .studio import studio as S
+
+    over = {}
+    try:
+        if a.config:
+            try:
+                with open(a.config, encoding="utf-8") as fh:
+                    doc = yaml.safe_load(fh)
+            except (OSError, yaml.YAMLError) as e:
+                raise S.StudioError(f"{a.config}: cannot read the parameter file: {e}") from None
+            if doc is not None and not isinstance(doc, dict):
+                raise S.StudioError(f"{a.config}: expected a mapping of parameters")
+            over.update(doc or {})
+        for kv in a.set:
+            if "=" not in kv:
+                raise S.StudioError(f"--set {kv!r}: expected KEY=VALUE")
+            k, v = kv.split("=", 1)
+            try:
+                over[k.strip()] = yaml.safe_load(v)
+            except yaml.YAMLError as e:
+                raise S.StudioError(f"--set {k}: bad value {v!r}: {e}") from None
+        if a.styles_file:
+            from .studio import glyphs
+
+            for f in a.styles_file:
+                glyphs.load_user_styles(f)
+        if a.list:
+            print(json.dumps(S.resolve_params(a.preset, over), indent=2))
+            return 0
+        s = S.generate(a.out, a.preset, seed=a.seed, overrides=over, force=a.force, progress=not a.quiet)
+    except ValueError as e:
+        print(f"suitcap studio: {e}", file=sys.stderr)
+        return 1
+    print(
+        f"wrote {a.out}: {len(s['cameras'])} cameras x {len(s['frames'])} frames at {s['width']}x{s['height']}, "
+        f"suit {s['suit']['name']} ({s['suit']['corners']} corners, {s['suit']['codes']} codes), "
+        f"{s['render_s_per_image']:.3f} s per image"
+    )
+    return 0
+
+
 COMMANDS = {
+    "studio": (_add_studio, _run_studio, "render a synthetic studio capture (anny actor in a suit)"),
     "synth": (_add_synth, _run_synth, "generate synthetic captures"),
     "eval": (_add_eval, _run_eval, "score a run folder against a capture's truth"),
 }
