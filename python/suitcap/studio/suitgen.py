@@ -112,6 +112,11 @@ class SuitDesign:
 # --------------------------------------------------------------------------
 # panels
 # --------------------------------------------------------------------------
+def _cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """z of the cross product of 2-D vectors."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
 def _face_components(faces_uv: np.ndarray, mask: np.ndarray, num_uv: int) -> np.ndarray:
     """Connected components (through shared UV edges) of the faces in ``mask``; -1 elsewhere."""
     idx = np.flatnonzero(mask)
@@ -144,7 +149,7 @@ def make_panels(tm: bodymod.Template) -> tuple[list[Panel], np.ndarray]:
     # anny's own UV areas identify the islands robustly: the body is by far the largest
     area = np.zeros(nisl)
     u2 = tm.uv[tm.faces_uv]
-    a2 = 0.5 * np.abs(np.cross(u2[:, 1] - u2[:, 0], u2[:, 2] - u2[:, 0]))
+    a2 = 0.5 * np.abs(_cross2(u2[:, 1] - u2[:, 0], u2[:, 2] - u2[:, 0]))
     np.add.at(area, islands, a2)
     dense = tm.dense_weights()
     groups = {
@@ -243,7 +248,7 @@ def flatten_panel(panel: Panel, verts_mm: np.ndarray, tm: bodymod.Template, arap
     uv = igl.arap_solve(uv0[pin], data, uv0)
     # orientation: counter-clockwise from outside (same as the 3D triangles)
     p = uv[F]
-    signed = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    signed = _cross2(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     if np.sum(signed) < 0:
         uv[:, 0] = -uv[:, 0]
     # turn so that the body's up (+Z) maps to +y: least-squares linear map flat -> 3D
@@ -265,7 +270,7 @@ def flatten_panel(panel: Panel, verts_mm: np.ndarray, tm: bodymod.Template, arap
         "sv_p5": float(np.percentile(s[:, 1], 5)),
         "sv_p95": float(np.percentile(s[:, 0], 95)),
         "area_ratio_median": float(np.median(s[:, 0] * s[:, 1])),
-        "flipped_faces": int((np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]) <= 0).sum()),
+        "flipped_faces": int((_cross2(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]) <= 0).sum()),
     }
 
 
