@@ -508,8 +508,8 @@ def eval_frame(
 def read_c3d(path):
     """(ids (N,) int or -1 for a non-corner label, xyz (F,N,3), residual (F,N)) from a C3D file.
 
-    Labels ``C0000``.. name suit corners; POINT:LABELS2 (labels beyond 255) is appended to
-    POINT:LABELS. Residual 0 = observed, > 0 = inpainted / filled, < 0 or NaN xyz = missing.
+    Labels ``C0000``.. name suit corners; POINT:LABELS2, LABELS3, ... (labels beyond 255) are appended
+    to POINT:LABELS. Residual 0 = observed, > 0 = inpainted / filled, < 0 or NaN xyz = missing.
     """
     try:
         import ezc3d
@@ -523,14 +523,16 @@ def read_c3d(path):
         raise EvalError(f"{path}: cannot read C3D: {e}") from None
     P = c["parameters"].get("POINT", {})
     labels = list(P.get("LABELS", {}).get("value", []))
-    if "LABELS2" in P:
-        labels += list(P["LABELS2"]["value"])
+    k = 2
+    while f"LABELS{k}" in P:  # the C3D convention for > 255 points: LABELS2, LABELS3, ...
+        labels += list(P[f"LABELS{k}"]["value"])
+        k += 1
     pts = np.asarray(c["data"]["points"], dtype=np.float64)  # 4 x N x F
     if pts.ndim != 3 or pts.shape[0] < 3:
         raise EvalError(f"{path}: field 'data.points': expected 4 x N x F, got shape {pts.shape}")
     n = pts.shape[1]
     if len(labels) < n:
-        raise EvalError(f"{path}: field 'POINT:LABELS(+LABELS2)': {len(labels)} labels for {n} points")
+        raise EvalError(f"{path}: field 'POINT:LABELS(+LABELS2..)': {len(labels)} labels for {n} points")
     ids = np.full(n, -1, np.int64)
     for k, lab in enumerate(labels[:n]):
         m = C3D_LABEL.match(str(lab).strip())

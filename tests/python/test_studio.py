@@ -192,7 +192,7 @@ def test_truth_contains_the_deformation_consistently(tiny):
 
 
 def test_same_seed_same_capture(tmp_path):
-    over = dict(cameras=1, frames=1)
+    over = dict(keep_cameras=1, frames=1)
     a = studio.generate(tmp_path / "a", "tiny", seed=5, overrides=over, progress=False)
     b = studio.generate(tmp_path / "b", "tiny", seed=5, overrides=over, progress=False)
     assert a["suit"] == b["suit"] and a["actor"] == b["actor"]
@@ -206,6 +206,7 @@ def test_same_seed_same_capture(tmp_path):
     "over,needle",
     [
         ({"cameras": 0}, "cameras"),
+        ({"keep_cameras": 20}, "keep_cameras"),
         ({"crop": [10000, 10]}, "crop"),
         ({"motion": "moonwalk"}, "motion"),
         ({"bogus": 1}, "bogus"),

@@ -41,6 +41,7 @@ COMMON = dict(
     fps=30.0,
     styles="train",  # train | heldout | all | comma-separated style names
     cameras=16,
+    keep_cameras=None,  # None, or N: only the first N (neighbouring) cameras of the ring are rendered
     radius_mm=2000.0,
     width=4000,
     height=2160,
@@ -67,7 +68,7 @@ COMMON = dict(
 )
 
 PRESETS = {
-    "tiny": dict(COMMON, cameras=3, crop=[640, 480], frames=2, motion_blur=1, calib_frames=0),
+    "tiny": dict(COMMON, cameras=16, keep_cameras=3, crop=[640, 480], frames=2, motion_blur=1, calib_frames=0),
     "demo": dict(COMMON, cameras=16, frames=2),
     "bench": dict(COMMON, cameras=16, frames=30, calib_frames=30),
 }
@@ -108,6 +109,8 @@ def _num(p, k, lo=None, hi=None, integer=False):
 
 def _check(p):
     _num(p, "cameras", 1, 64, True)
+    if p["keep_cameras"] is not None:
+        _num(p, "keep_cameras", 1, p["cameras"], True)
     _num(p, "frames", 1, 100000, True)
     _num(p, "width", 16, 16384, True)
     _num(p, "height", 16, 16384, True)
@@ -363,6 +366,8 @@ def generate(out_dir, preset: str = "demo", seed: int = 0, overrides: dict | Non
         distortion=p["distortion"],
         seed=seed,
     )
+    if p["keep_cameras"] is not None:
+        rig = {n: rig[n] for n in sorted(rig)[: p["keep_cameras"]]}
     if p["crop"] is not None:
         torso = suitgen.corner_points(design, verts[:1])[0].mean(0)
         rig = _crop_rig(rig, p["crop"], torso)
@@ -385,6 +390,8 @@ def generate(out_dir, preset: str = "demo", seed: int = 0, overrides: dict | Non
     n_img = F * len(names)
     done = 0
     t_render = 0.0
+    frame_s = []
+    t_frame = time.time()
     for f in range(F):
         vr = verts[f][rmesh.vertex]
         nrm = bodymod.vertex_normals(verts[f], tm.faces)
@@ -492,6 +499,9 @@ def generate(out_dir, preset: str = "demo", seed: int = 0, overrides: dict | Non
             while len(pending) > 4:
                 pending.pop(0).result()
             done += 1
+            if n == names[-1]:
+                frame_s.append(time.time() - t_frame)
+                t_frame = time.time()
             if progress and (done == n_img or done % max(1, len(names) // 2) == 0):
                 el = time.time() - t0
                 rate = done / max(el, 1e-9)
@@ -501,6 +511,7 @@ def generate(out_dir, preset: str = "demo", seed: int = 0, overrides: dict | Non
     pool.shutdown()
     timings["render_s"] = time.time() - t0
     timings["gl_render_s"] = t_render
+    timings["frame_s"] = frame_s  # wall time per frame (all cameras; the first includes per-camera set-up)
 
     # --- actor truth ------------------------------------------------------
     rest_corners = suitgen.corner_points(design, rest_v)
