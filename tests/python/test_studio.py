@@ -20,7 +20,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-
 from suitcap.studio import studio, suitgen
 from suitcap.synth.cameramodel import read_rig
 
