@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from dataclasses import dataclass
 
 import cv2
@@ -74,6 +75,7 @@ def get_context():
     """The process-wide moderngl context (EGL, headless), created on first use."""
     global _CTX
     if _CTX is None:
+        _preload_llvm_users()
         import moderngl  # noqa: PLC0415  (only the renderer needs it)
 
         try:
@@ -84,6 +86,25 @@ def get_context():
                 "libgl1-mesa-dri libegl1 libegl-mesa0 libgles2 libgbm1"
             ) from e
     return _CTX
+
+
+def _preload_llvm_users() -> None:
+    """Import triton (torch's compiler, which anny pulls in) before Mesa loads its LLVM.
+
+    triton's native module carries its own LLVM; imported *after* llvmpipe's libLLVM is in the process it
+    segfaults at import (measured: Mesa 22.3.6 / LLVM 15, the triton wheel beside torch 2.15). In the other
+    order both work. The import costs ~0.2 s and happens only where triton is installed.
+    """
+    import importlib.util  # noqa: PLC0415
+
+    if "triton" in sys.modules:
+        return
+    try:
+        if importlib.util.find_spec("triton") is None:
+            return
+        import triton  # noqa: F401, PLC0415
+    except Exception:  # noqa: BLE001  (a broken triton must not stop the renderer)
+        pass
 
 
 _VS = """
