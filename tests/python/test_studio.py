@@ -201,6 +201,26 @@ def test_same_seed_same_capture(tmp_path):
         assert ha == hb, rel
 
 
+def test_calibration_sequence_through_the_same_rig(tmp_path):
+    over = dict(keep_cameras=3, frames=1, crop=None, width=1280, height=720, focal_px=640.0, calib_frames=4)
+    s = studio.generate(tmp_path / "c", "tiny", seed=2, overrides=over, progress=False)
+    cal = tmp_path / "c" / "calib"
+    assert (cal / "calibration.json").is_file() and (cal / "board.json").is_file()
+    poses = _json(cal / "truth" / "poses.json")
+    assert len(json.dumps(poses)) > 0
+    seen = 0
+    for n in s["cameras"]:
+        # the calibration rig is the capture's rig
+        assert (tmp_path / "c" / "rig" / f"{n}.cameramodel").read_text() == (
+            cal / "truth" / "rig" / f"{n}.cameramodel"
+        ).read_text()
+        for f in range(4):
+            t = _json(cal / "truth" / "images" / n / f"{f:06d}.json")
+            assert (cal / "images" / n / f"{f:06d}.png").is_file()
+            seen += all(c["visible"] for c in t["corners"])
+    assert seen >= 1
+
+
 @pytest.mark.parametrize(
     "over,needle",
     [
