@@ -9,6 +9,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .calibrate.cli import HELP as _CALIBRATE_HELP
+from .calibrate.cli import add_arguments as _add_calibrate
+from .calibrate.cli import run as _run_calibrate
+
 
 # --------------------------------------------------------------------------
 # synth
@@ -176,6 +180,7 @@ COMMANDS = {
     "studio": (_add_studio, _run_studio, "render a synthetic studio capture (anny actor in a suit)"),
     "synth": (_add_synth, _run_synth, "generate synthetic captures"),
     "eval": (_add_eval, _run_eval, "score a run folder against a capture's truth"),
+    "calibrate": (_add_calibrate, _run_calibrate, _CALIBRATE_HELP),
 }
 
 
