@@ -56,6 +56,12 @@ bool LinearTriangulate(const std::vector<RayObservation>& obs, Eigen::Vector3d* 
 
 bool RefineTriangulation(const std::vector<RayObservation>& obs, Eigen::Vector3d* point_mm,
                          int max_iterations) {
+  // A start behind a camera (inconsistent, e.g. mislabeled, observations) cannot be refined; say so here
+  // instead of letting Ceres fail its first evaluation (which it reports on stderr).
+  for (const RayObservation& o : obs) {
+    Eigen::Vector2d q;
+    if (!o.camera->Project(*point_mm, &q) || !q.allFinite()) return false;
+  }
   double x[3] = {point_mm->x(), point_mm->y(), point_mm->z()};
   ceres::Problem::Options popts;
   popts.cost_function_ownership = ceres::TAKE_OWNERSHIP;
