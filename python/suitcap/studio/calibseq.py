@@ -27,12 +27,12 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import time
 
 import cv2
 import numpy as np
 
+from ..outdir import prepare_out_dir
 from ..synth.cameramodel import CameraModel, atomic_write_bytes, matrix_to_rodrigues, rodrigues_to_matrix
 from .render import LightRig, Renderer, finish, make_background
 
@@ -166,19 +166,6 @@ def _corner_visibility(cam: CameraModel, pts_w, normal_w, uv):
     return (pc[:, 2] > 0) & facing & inside & np.all(np.isfinite(uv), axis=1)
 
 
-def _prepare_out_dir(out_dir, force):
-    if os.path.isdir(out_dir) and os.listdir(out_dir):
-        if not force:
-            raise FileExistsError(f"output directory {out_dir!r} is not empty (use force=True)")
-        for name in _OWNED:  # remove only what this generator writes
-            p = os.path.join(out_dir, name)
-            if os.path.isdir(p) and not os.path.islink(p):
-                shutil.rmtree(p)
-            elif os.path.lexists(p):
-                os.unlink(p)
-    os.makedirs(out_dir, exist_ok=True)
-
-
 def render_calibration(
     out_dir,
     rig: dict[str, CameraModel],
@@ -222,7 +209,7 @@ def render_calibration(
     ic, ir, sq = int(b["inner_cols"]), int(b["inner_rows"]), float(b["square_mm"])
     geo = board_geometry(ic, ir, sq, border_squares)
     names = sorted(rig)
-    _prepare_out_dir(out_dir, force)
+    prepare_out_dir(out_dir, _OWNED, force, "use force=True")
 
     board_json = {
         "format": "suitcap.calibration-board",

@@ -301,16 +301,21 @@ def _rest_keys():
     return k, None
 
 
+class _KeyTrack(list):
+    """Keyframes ``[(t, pose), ...]`` starting at (0, first); ``add(dt, pose)`` appends one ``dt`` later."""
+
+    def __init__(self, first: dict):
+        super().__init__([(0.0, first)])
+        self.t = 0.0
+
+    def add(self, dt: float, pose: dict) -> None:
+        self.t += dt
+        self.append((self.t, pose))
+
+
 def _calisthenics_keys():
-    keys: list[tuple[float, dict]] = []
-    t = 0.0
-
-    def add(dt, pose):
-        nonlocal t
-        t += dt
-        keys.append((t, pose))
-
-    keys.append((0.0, NEUTRAL))
+    keys = _KeyTrack(NEUTRAL)
+    add = keys.add
     # 1. lateral arm raises, 2 reps (2.4 s each)
     for _ in range(2):
         add(1.2, ARMS_UP)
@@ -451,15 +456,8 @@ def _yoga_keys():
 
 
 def _gymnastics_keys():
-    keys: list[tuple[float, dict]] = []
-    t = 0.0
-
-    def add(dt, pose):
-        nonlocal t
-        t += dt
-        keys.append((t, pose))
-
-    keys.append((0.0, NEUTRAL))
+    keys = _KeyTrack(NEUTRAL)
+    add = keys.add
     # big arm swings in the sagittal plane, 2 reps (2 s each)
     up_front = _pose(shoulder=(170, -10, 0), clavicle=(0, 15, 0), elbow=-38)
     back = _pose(shoulder=(-55, -35, 0), elbow=-38, spine=(-8, 0, 0))

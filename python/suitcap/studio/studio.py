@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -23,6 +22,7 @@ from concurrent.futures import ThreadPoolExecutor
 import cv2
 import numpy as np
 
+from ..outdir import prepare_out_dir
 from ..synth.cameramodel import atomic_write_bytes
 from . import body as bodymod
 from . import deform as deformmod
@@ -193,18 +193,14 @@ def _select_styles(spec: str) -> list[str]:
     return names
 
 
+_OWNED = ("suit.json", "capture.json", "rig", "images", "truth", "suit", "calib")
+
+
 def _prepare_out(out_dir: str, force: bool) -> None:
-    ours = ("suit.json", "capture.json", "rig", "images", "truth", "suit", "calib")
-    if os.path.isdir(out_dir) and os.listdir(out_dir):
-        if not force:
-            raise StudioError(f"output folder {out_dir} is not empty (use --force to replace a studio capture)")
-        for n in ours:
-            q = os.path.join(out_dir, n)
-            if os.path.isdir(q):
-                shutil.rmtree(q)
-            elif os.path.exists(q):
-                os.remove(q)
-    os.makedirs(out_dir, exist_ok=True)
+    try:
+        prepare_out_dir(out_dir, _OWNED, force, "use --force to replace a studio capture")
+    except FileExistsError as e:
+        raise StudioError(str(e)) from None
 
 
 def _write_bytes(path: str, data: bytes) -> None:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import sys
 import time
 
@@ -27,6 +26,7 @@ import cv2
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from ..outdir import prepare_out_dir as _prepare_out_dir
 from .cameramodel import (
     CameraModel,
     atomic_write_bytes,
@@ -563,17 +563,7 @@ _OWNED = ("suit.json", "capture.json", "rig", "images", "truth")
 
 
 def prepare_out_dir(out_dir, force=False):
-    out_dir = os.fspath(out_dir)
-    if os.path.isdir(out_dir) and os.listdir(out_dir):
-        if not force:
-            raise FileExistsError(f"output directory {out_dir!r} is not empty (use --force)")
-        for name in _OWNED:  # remove only what the generator writes
-            p = os.path.join(out_dir, name)
-            if os.path.isdir(p) and not os.path.islink(p):
-                shutil.rmtree(p)
-            elif os.path.lexists(p):
-                os.unlink(p)
-    os.makedirs(out_dir, exist_ok=True)
+    return _prepare_out_dir(out_dir, _OWNED, force, "use --force")
 
 
 class _Progress:
