@@ -201,6 +201,14 @@ def test_same_seed_same_capture(tmp_path):
         assert ha == hb, rel
 
 
+def test_bayer_mosaic_and_motion_blur_options(tmp_path):
+    over = dict(keep_cameras=1, frames=1, bayer="RGGB", motion_blur=3, shutter_s=0.02)
+    studio.generate(tmp_path / "b", "tiny", seed=4, overrides=over, progress=False)
+    img = cv2.imread(str(tmp_path / "b" / "images" / "cam00" / "000000.png"), cv2.IMREAD_UNCHANGED)
+    assert img.shape == (480, 640) and img.dtype == np.uint8  # demosaicked back to grey
+    assert 20 < img.mean() < 235 and img.std() > 20
+
+
 def test_calibration_sequence_through_the_same_rig(tmp_path):
     over = dict(keep_cameras=3, frames=1, crop=None, width=1280, height=720, focal_px=640.0, calib_frames=4)
     s = studio.generate(tmp_path / "c", "tiny", seed=2, overrides=over, progress=False)
