@@ -70,6 +70,7 @@ PANEL_GROUPS = {
 }
 UNCOVERED = "skin"  # faces without suit: head, neck, hands, mouth
 SEAM_ALLOWANCE_MM = 2.0  # a full cell keeps this distance from the panel edge
+PRINTED_XJ_MARGIN_MM = 3.0  # a printed grid point this far inside a panel is an X-junction (listed as ignore)
 RASTER_PX_PER_MM = 1.0  # panel masks / face-id images for point location
 
 
@@ -409,7 +410,13 @@ def design_suit(
             if (i + j) % 2 == 0 and all(p in xj for p in ((i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)))
         ]
         codable_all += [(pi, i, j) for i, j in codable]
-        per_panel.append(dict(loc=loc, cells_full=cells_full, xj=xj))
+        # every printed four-square junction at least PRINTED_XJ_MARGIN_MM inside the outline (near a seam
+        # the cut pattern still forms X-junctions that are not suit corners; the truth lists them as ignore)
+        gxs, gys = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
+        gpts = panel.origin + s * np.stack([gxs.ravel(), gys.ravel()], 1)
+        inner = loc.sample(loc.mask_eroded(PRINTED_XJ_MARGIN_MM), gpts)
+        printed = {(int(a), int(b)) for a, b in zip(gxs.ravel()[inner], gys.ravel()[inner], strict=True)}
+        per_panel.append(dict(loc=loc, cells_full=cells_full, xj=xj, printed=printed | xj))
     num_codable = len(codable_all)
     if len(codable_all) > max_codes:
         # keep max_codes codable squares: drop random ones, but only where a neighbour code keeps the corners
@@ -476,7 +483,7 @@ def design_suit(
                         "code": c["code"] if c else None,
                     }
                 )
-        for gx, gy in sorted(pp["xj"]):
+        for gx, gy in sorted(pp["printed"]):
             if (pi, gx, gy) not in id_of:
                 fk, b = pp["loc"].locate(panels[pi].origin + s * np.array([gx, gy]))
                 if fk[0] >= 0:
