@@ -43,3 +43,29 @@ set_target_properties(suitcap::ezc3d PROPERTIES
 if(SUITCAP_BUILD_TESTS)
   find_package(GTest REQUIRED)
 endif()
+
+# libtorch from the PyPI torch wheel, CPU only, for the CNN plugins. The
+# wheel's TorchConfig (find_package(Torch)) wants a CUDA toolkit and nvcc, so
+# this imports libtorch_cpu + libc10 by hand. Only CNN plugins link it (they
+# are dlopen'ed RTLD_LOCAL with hidden symbols; suitcap-run does not link
+# torch). Without the wheel the CNN plugins are not built.
+option(SUITCAP_WITH_TORCH "Build the libtorch CNN plugins (needs the torch wheel in Python's environment)" ON)
+if(SUITCAP_WITH_TORCH)
+  execute_process(
+    COMMAND ${Python_EXECUTABLE} -c "import os, torch; print(os.path.dirname(torch.__file__))"
+    OUTPUT_VARIABLE SUITCAP_TORCH_DIR RESULT_VARIABLE _torch_rc OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+  if(_torch_rc EQUAL 0 AND EXISTS ${SUITCAP_TORCH_DIR}/lib/libtorch_cpu.so)
+    find_package(OpenSSL REQUIRED COMPONENTS Crypto)  # SHA-256 of model files
+    add_library(suitcap::c10 SHARED IMPORTED)
+    set_target_properties(suitcap::c10 PROPERTIES IMPORTED_LOCATION ${SUITCAP_TORCH_DIR}/lib/libc10.so)
+    add_library(suitcap::torch SHARED IMPORTED)
+    set_target_properties(suitcap::torch PROPERTIES
+      IMPORTED_LOCATION ${SUITCAP_TORCH_DIR}/lib/libtorch_cpu.so
+      INTERFACE_INCLUDE_DIRECTORIES "${SUITCAP_TORCH_DIR}/include;${SUITCAP_TORCH_DIR}/include/torch/csrc/api/include"
+      INTERFACE_COMPILE_DEFINITIONS "_GLIBCXX_USE_CXX11_ABI=1"
+      INTERFACE_LINK_LIBRARIES suitcap::c10)
+    message(STATUS "libtorch (CPU) from ${SUITCAP_TORCH_DIR}")
+  else()
+    message(STATUS "torch wheel not found in ${Python_EXECUTABLE}'s environment: CNN plugins not built")
+  endif()
+endif()

@@ -44,6 +44,18 @@ suitcap_add_plugin(ransac SOURCES triangulate/triangulate.cc LIBS suitcap::geome
 suitcap_add_plugin(dlt SOURCES triangulate/triangulate.cc LIBS suitcap::geometry)
 suitcap_add_plugin(none SOURCES inpaint_none/inpaint_none.cc)
 
+# CornerdetNet on libtorch (docs/cnn.md). The shipped model goes to
+# lib/suitcap/models/ next to the plugins, the plugin's default `model`.
+if(TARGET suitcap::torch)
+  suitcap_add_plugin(cnn SOURCES cnn_corners/cnn_corners.cc LIBS suitcap::torch OpenSSL::Crypto opencv_core nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
+  set_target_properties(suitcap_cnn PROPERTIES BUILD_RPATH "${SUITCAP_TORCH_DIR}/lib" INSTALL_RPATH "${SUITCAP_TORCH_DIR}/lib")
+  set(SUITCAP_MODEL_DIR ${SUITCAP_PLUGIN_OUTPUT_DIR}/../models)
+  add_custom_command(TARGET suitcap_cnn POST_BUILD
+    COMMAND ${CMAKE_COMMAND} -E copy_if_different ${PROJECT_SOURCE_DIR}/models/cornerdet/cornerdet.pt ${SUITCAP_MODEL_DIR}/cornerdet.pt
+    COMMENT "shipped CornerdetNet model" VERBATIM)
+  install(FILES ${PROJECT_SOURCE_DIR}/models/cornerdet/cornerdet.pt DESTINATION ${SUITCAP_PLUGIN_DEST}/../models)
+endif()
+
 if(SUITCAP_BUILD_TESTS)
   add_subdirectory(testing)
 endif()

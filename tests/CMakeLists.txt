@@ -16,6 +16,9 @@ target_compile_definitions(suitcap_test_support PUBLIC
   SUITCAP_TEST_PLUGIN_DIR="${SUITCAP_PLUGIN_OUTPUT_DIR}"
   SUITCAP_TEST_BROKEN_PLUGIN_DIR="${CMAKE_BINARY_DIR}/test-plugins"
   SUITCAP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+if(TARGET suitcap_cnn)
+  target_compile_definitions(suitcap_test_support PUBLIC SUITCAP_TEST_HAVE_CNN=1)
+endif()
 
 function(suitcap_suite name)
   add_executable(${name} ${ARGN})
@@ -23,6 +26,9 @@ function(suitcap_suite name)
   # Plugins must be built (and their manifests written) before the suites run.
   add_dependencies(${name} suitcap_harris suitcap_shitomasi suitcap_tesseract suitcap_ransac suitcap_dlt
                    suitcap_none suitcap_test_noentry suitcap_test_badabi suitcap_test_refuse suitcap_test_throws)
+  if(TARGET suitcap_cnn)
+    add_dependencies(${name} suitcap_cnn)
+  endif()
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES FIXTURES_REQUIRED capture)
 endfunction()
 

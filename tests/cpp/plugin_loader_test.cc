@@ -39,7 +39,11 @@ nlohmann::json Manifest(const std::string& name, const std::string& library, int
 
 TEST(PluginLoader, ListsTheShippedPluginsFromManifests) {
   const PluginRegistry reg({PluginDir()});
+#ifdef SUITCAP_TEST_HAVE_CNN  // built when the torch wheel is present (docs/cnn.md)
+  EXPECT_EQ(reg.Names(Stage::kCornerDetector), (std::vector<std::string>{"cnn", "harris", "shitomasi"}));
+#else
   EXPECT_EQ(reg.Names(Stage::kCornerDetector), (std::vector<std::string>{"harris", "shitomasi"}));
+#endif
   EXPECT_EQ(reg.Names(Stage::kQuadClassifier), (std::vector<std::string>{"tesseract"}));
   EXPECT_EQ(reg.Names(Stage::kTriangulator), (std::vector<std::string>{"dlt", "ransac"}));
   EXPECT_EQ(reg.Names(Stage::kInpainter), (std::vector<std::string>{"none"}));

@@ -172,7 +172,9 @@ def test_bad_config_names_file_block_and_key(small_capture, tmp_path):
     out = tmp_path / "o1"
     # An absolute config path replaces the configs/ folder in run_capture.
     proc = run_capture(small_capture, out, config=cfg, check=False)
-    _fails(proc, "bad.yaml: corner_detector: no corner_detector plugin named 'sift'", "available: harris, shitomasi")
+    _fails(
+        proc, "bad.yaml: corner_detector: no corner_detector plugin named 'sift'", "available: ", "harris, shitomasi"
+    )
     assert not out.exists()
     _fails(
         run_capture(small_capture, tmp_path / "o2", "--set", "quad_classifier.min_confidence=high", check=False),

@@ -1,0 +1,341 @@
+// CornerdetNet corner detector (paper §3.1, appendix A.1) on libtorch: the
+// TorchScript model exported by suitcap.cnn.train_cornerdet run fully
+// convolutionally, with the same post-processing as
+// suitcap.cnn.cornerdet.detect (docs/cnn.md), step for step, so the two agree
+// to float rounding:
+//
+//   1. optional pre-filter (min_contrast > 0; off by default, it saves no time
+//      on 4K frames): cells whose 20x20 window has a grey range below
+//      min_contrast are skipped; tiles of tile_cells^2 cells without a live
+//      cell never reach the network;
+//   2. cells with sigmoid(logit) > threshold;
+//   3. clustering: of two corners closer than cluster_px the lower logit goes;
+//   4. refinement: 9 re-crops perturbed around each corner, the positions of
+//      those with a positive logit averaged, then clustering once more;
+//   5. corners closer than border_px to the image border are dropped.
+//
+// The model is pinned: its SHA-256 (option sha256) and its signature (the
+// file's suitcap.json extra file and a dry run) are checked at load. libtorch
+// stays inside this library (hidden symbols, dlopen'ed RTLD_LOCAL).
+#include <ATen/Parallel.h>
+#include <dlfcn.h>
+#include <openssl/evp.h>
+#include <torch/script.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <sstream>
+
+#include "stages/plugin_sdk.h"
+
+namespace suitcap {
+namespace {
+
+constexpr int kCell = 8;     // paper A.1: 8x8 cells
+constexpr int kMargin = 6;   // paper A.1: 6 px margin per side
+constexpr int kWindow = 20;  // 8 + 2 * 6: the network's input crop
+constexpr float kSkippedLogit = -30.0f;
+
+std::string Sha256Hex(const std::string& bytes) {
+  unsigned char md[EVP_MAX_MD_SIZE];
+  unsigned int n = 0;
+  if (EVP_Digest(bytes.data(), bytes.size(), md, &n, EVP_sha256(), nullptr) != 1) {
+    throw Error("SHA-256 failed");
+  }
+  static const char* hex = "0123456789abcdef";
+  std::string out;
+  for (unsigned int i = 0; i < n; ++i) {
+    out += hex[md[i] >> 4];
+    out += hex[md[i] & 15];
+  }
+  return out;
+}
+
+// The shipped model: <this library's directory>/../models/cornerdet.pt.
+std::filesystem::path DefaultModel() {
+  Dl_info info;
+  if (dladdr(reinterpret_cast<void*>(&DefaultModel), &info) == 0 || info.dli_fname == nullptr) return {};
+  return std::filesystem::path(info.dli_fname).parent_path().parent_path() / "models" / "cornerdet.pt";
+}
+
+class CnnCornerDetector : public CornerDetector {
+ public:
+  struct Options {
+    // TorchScript CornerdetNet; absolute, or relative to the working
+    // directory; "" = the shipped model (lib/suitcap/models/cornerdet.pt).
+    std::string model = "";
+    // Expected SHA-256 of the model file (hex); "" = not checked.
+    std::string sha256 = "";
+    // A cell holds a corner if sigmoid(logit) > threshold (chosen on the
+    // validation captures, recall first: docs/cnn.md).
+    double threshold = 0.3;
+    // Paper A.1 clustering distance (px).
+    double cluster_px = 3.0;
+    // Paper A.1 perturbed re-crop refinement.
+    bool refine = true;
+    // Pre-filter: windows with a smaller grey range (0..1) are skipped; 0 =
+    // off, the default: on 4K frames it saves no time (docs/cnn.md).
+    double min_contrast = 0.0;
+    // Pre-filter granularity (cells per tile side).
+    int tile_cells = 16;
+    // Corners closer than this to the image border are dropped (px).
+    double border_px = 3.0;
+    // libtorch intra-op threads (process-wide setting); 0 = leave as is.
+    int threads = 1;
+
+    bool Check(std::string* error) const {
+      auto fail = [&](const std::string& m) {
+        *error = m;
+        return false;
+      };
+      if (!(threshold > 0 && threshold < 1)) return fail("'threshold': must be in (0, 1)");
+      if (!(cluster_px >= 0)) return fail("'cluster_px': must be >= 0");
+      if (!(min_contrast >= 0 && min_contrast < 1)) return fail("'min_contrast': must be in [0, 1)");
+      if (tile_cells < 1 || tile_cells > 512) return fail("'tile_cells': must be in [1, 512]");
+      if (!(border_px >= 0)) return fail("'border_px': must be >= 0");
+      if (threads < 0) return fail("'threads': must be >= 0");
+      if (!sha256.empty() &&
+          (sha256.size() != 64 || sha256.find_first_not_of("0123456789abcdefABCDEF") != std::string::npos)) {
+        return fail("'sha256': must be 64 hex digits");
+      }
+      return true;
+    }
+  };
+
+  static OptionBinder<Options> Binder() {
+    OptionBinder<Options> b;
+    b.Add("model", &Options::model, "TorchScript CornerdetNet file (\"\": the shipped model)")
+        .Add("sha256", &Options::sha256, "expected SHA-256 of the model file (\"\": unchecked)")
+        .Add("threshold", &Options::threshold, "corner if sigmoid(logit) > threshold")
+        .Add("cluster_px", &Options::cluster_px,
+             "paper A.1: drop the weaker of two corners closer than this (px)")
+        .Add("refine", &Options::refine, "paper A.1: perturbed re-crop refinement")
+        .Add("min_contrast", &Options::min_contrast,
+             "pre-filter: skip windows with a smaller grey range (0..1)")
+        .Add("tile_cells", &Options::tile_cells, "pre-filter tile size (cells)")
+        .Add("border_px", &Options::border_px, "drop corners closer than this to the border (px)")
+        .Add("threads", &Options::threads, "libtorch intra-op threads (process-wide; 0 = unchanged)");
+    return b;
+  }
+
+  explicit CnnCornerDetector(const Options& o) : o_(o) {
+    path_ = o_.model.empty() ? DefaultModel() : std::filesystem::path(o_.model);
+    const std::string where = "model '" + path_.string() + "'";
+    std::ifstream f(path_, std::ios::binary);
+    if (!f) throw Error(where + ": file not found");
+    std::stringstream ss;
+    ss << f.rdbuf();
+    const std::string bytes = ss.str();
+    if (!o_.sha256.empty()) {
+      std::string want = o_.sha256;
+      std::transform(want.begin(), want.end(), want.begin(), ::tolower);
+      const std::string got = Sha256Hex(bytes);
+      if (got != want) throw Error(where + ": SHA-256 " + got + " does not match the pinned " + want);
+    }
+    if (o_.threads > 0) at::set_num_threads(o_.threads);
+    torch::jit::ExtraFilesMap extra{{"suitcap.json", ""}};
+    try {
+      std::istringstream in(bytes);
+      module_ = torch::jit::load(in, torch::kCPU, extra);
+    } catch (const std::exception& e) {
+      std::string msg = e.what();
+      throw Error(where + ": not a TorchScript model (" + msg.substr(0, msg.find('\n')) + ")");
+    }
+    module_.eval();
+    nlohmann::json meta;
+    try {
+      meta = nlohmann::json::parse(extra["suitcap.json"]);
+    } catch (const std::exception&) {
+      throw Error(where + ": no suitcap.json signature in the model file");
+    }
+    if (meta.value("format", "") != "suitcap.cornerdet" || meta.value("version", 0) != 1 ||
+        meta.value("cell", 0) != kCell || meta.value("margin", 0) != kMargin) {
+      throw Error(where + ": signature " + meta.dump() + ", expected suitcap.cornerdet v1, cell 8, margin 6");
+    }
+    // Dry run: a 28x20 input must give 2x1 cells of logits and offsets.
+    auto [lg, of] = Run(torch::zeros({1, 1, kWindow + kCell, kWindow}));
+    if (lg.sizes() != torch::IntArrayRef({1, 1, 2, 1}) || of.sizes() != torch::IntArrayRef({1, 2, 2, 1})) {
+      throw Error(where + ": outputs must be (logits [N,1,h,w], offsets [N,2,h,w])");
+    }
+  }
+
+  std::vector<Corner> Detect(const cv::Mat& image) override {
+    c10::InferenceMode guard;
+    if (o_.threads > 0) at::set_num_threads(o_.threads);
+    const int h = image.rows, w = image.cols;
+    if (h < 1 || w < 1) return {};
+    const int ch = (h + kCell - 1) / kCell, cw = (w + kCell - 1) / kCell;
+    cv::Mat grey;
+    image.convertTo(grey, CV_32F, 1.0 / 255.0);
+    // Padded as suitcap.cnn.cornerdet.pad_image, plus room for the refinement
+    // re-crops and whole tiles.
+    const int t = o_.tile_cells;
+    const int th = (ch + t - 1) / t, tw = (cw + t - 1) / t;
+    const int extra = 16;
+    const int pad_b = std::max(kMargin + ch * kCell - h, th * t * kCell + 12 - kMargin - h) + extra;
+    const int pad_r = std::max(kMargin + cw * kCell - w, tw * t * kCell + 12 - kMargin - w) + extra;
+    cv::Mat big;
+    cv::copyMakeBorder(grey, big, kMargin + extra, pad_b, kMargin + extra, pad_r, cv::BORDER_REPLICATE);
+    const torch::Tensor all = torch::from_blob(big.data, {1, 1, big.rows, big.cols}, torch::kFloat32);
+    // The padded image of the Python code: rows [extra, extra + 8 ch + 12).
+    const torch::Tensor padded =
+        all.slice(2, extra, extra + ch * kCell + 12).slice(3, extra, extra + cw * kCell + 12);
+
+    torch::Tensor logits = torch::full({th * t, tw * t}, kSkippedLogit);
+    torch::Tensor offsets = torch::zeros({2, th * t, tw * t});
+    torch::Tensor live;
+    if (o_.min_contrast > 0) {
+      const torch::Tensor p = padded.contiguous();
+      const torch::Tensor mx = torch::max_pool2d(torch::max_pool2d(p, 4, 4), 5, 2);
+      const torch::Tensor mn = -torch::max_pool2d(torch::max_pool2d(-p, 4, 4), 5, 2);
+      live = ((mx - mn)[0][0] >= static_cast<float>(o_.min_contrast));
+      torch::Tensor lt = torch::constant_pad_nd(live.unsqueeze(0).unsqueeze(0).to(torch::kFloat32),
+                                                {0, tw * t - cw, 0, th * t - ch});
+      lt = torch::max_pool2d(lt, t, t)[0][0] > 0;
+      const torch::Tensor idx = torch::nonzero(lt);
+      const int n = static_cast<int>(idx.size(0));
+      if (n > 0) {
+        const int s = t * kCell;
+        std::vector<torch::Tensor> crops;
+        auto acc = idx.accessor<int64_t, 2>();
+        const torch::Tensor tiles = all.slice(2, extra).slice(3, extra);
+        for (int k = 0; k < n; ++k) {
+          const int64_t i = acc[k][0], j = acc[k][1];
+          crops.push_back(tiles[0].slice(1, i * s, i * s + s + 12).slice(2, j * s, j * s + s + 12));
+        }
+        auto [lg, of] = Run(torch::stack(crops));
+        for (int k = 0; k < n; ++k) {
+          const int64_t i = acc[k][0], j = acc[k][1];
+          logits.slice(0, i * t, i * t + t).slice(1, j * t, j * t + t).copy_(lg[k][0]);
+          offsets.slice(1, i * t, i * t + t).slice(2, j * t, j * t + t).copy_(of[k]);
+        }
+      }
+    } else {
+      auto [lg, of] = Run(padded.contiguous());
+      logits.slice(0, 0, ch).slice(1, 0, cw).copy_(lg[0][0]);
+      offsets.slice(1, 0, ch).slice(2, 0, cw).copy_(of[0]);
+    }
+    logits = logits.slice(0, 0, ch).slice(1, 0, cw).contiguous();
+    offsets = offsets.slice(1, 0, ch).slice(2, 0, cw).contiguous();
+    if (live.defined()) logits.masked_fill_(live.logical_not(), kSkippedLogit);
+
+    // Threshold, cell -> pixel (pixel-centre convention), in row-major cell
+    // order as torch.nonzero gives them in Python.
+    const float thr = static_cast<float>(std::log(o_.threshold / (1 - o_.threshold)));
+    struct Det {
+      double x, y, logit;
+    };
+    std::vector<Det> dets;
+    auto L = logits.accessor<float, 2>();
+    auto O = offsets.accessor<float, 3>();
+    for (int i = 0; i < ch; ++i) {
+      for (int j = 0; j < cw; ++j) {
+        if (!(L[i][j] > thr)) continue;
+        const float x = j * kCell - 0.5f + kCell * O[0][i][j];
+        const float y = i * kCell - 0.5f + kCell * O[1][i][j];
+        dets.push_back({x, y, L[i][j]});
+      }
+    }
+    dets = Cluster(dets);
+    if (o_.refine && !dets.empty()) {
+      Refine(all, extra, h, w, &dets);
+      dets = Cluster(dets);  // two detections of one corner can converge on it
+    }
+    std::vector<Corner> out;
+    const double b = o_.border_px;
+    for (const Det& d : dets) {
+      if (d.x < b || d.y < b || d.x > w - 1 - b || d.y > h - 1 - b) continue;
+      out.push_back({d.x, d.y, 1.0 / (1.0 + std::exp(-d.logit))});
+    }
+    return out;
+  }
+
+ private:
+  std::pair<torch::Tensor, torch::Tensor> Run(const torch::Tensor& x) {
+    const auto out = module_.forward({x}).toTuple();
+    return {out->elements()[0].toTensor(), out->elements()[1].toTensor()};
+  }
+
+  // Strongest first (stable for ties); drop any closer than cluster_px to a
+  // kept one. Returns the kept ones in their original order.
+  template <class D>
+  std::vector<D> Cluster(const std::vector<D>& d) const {
+    std::vector<size_t> order(d.size());
+    for (size_t i = 0; i < d.size(); ++i) order[i] = i;
+    std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return d[a].logit > d[b].logit; });
+    std::vector<bool> keep(d.size(), false);
+    std::vector<size_t> kept;
+    const double r = o_.cluster_px;
+    for (size_t k : order) {
+      bool ok = true;
+      for (size_t q : kept) {
+        if (std::hypot(d[q].x - d[k].x, d[q].y - d[k].y) < r) {
+          ok = false;
+          break;
+        }
+      }
+      if (ok) {
+        kept.push_back(k);
+        keep[k] = true;
+      }
+    }
+    std::vector<D> out;
+    for (size_t i = 0; i < d.size(); ++i)
+      if (keep[i]) out.push_back(d[i]);
+    return out;
+  }
+
+  // Paper A.1 re-crops, as suitcap.cnn.cornerdet.refine: `all` is the image
+  // padded by margin + extra on the top and left.
+  template <class D>
+  void Refine(const torch::Tensor& all, int extra, int h, int w, std::vector<D>* dets) {
+    static const int kShift[3] = {2, 4, 6};
+    std::vector<torch::Tensor> crops;
+    std::vector<std::pair<double, double>> origin;
+    for (const D& d : *dets) {
+      const int rx = static_cast<int>(std::nearbyint(d.x)), ry = static_cast<int>(std::nearbyint(d.y));
+      for (int b : kShift) {
+        for (int a : kShift) {
+          const int x0 = std::clamp(rx - kMargin - a, -kMargin - extra, w + extra - kWindow);
+          const int y0 = std::clamp(ry - kMargin - b, -kMargin - extra, h + extra - kWindow);
+          const int64_t py = y0 + kMargin + extra, px = x0 + kMargin + extra;
+          crops.push_back(all[0].slice(1, py, py + kWindow).slice(2, px, px + kWindow));
+          origin.emplace_back(x0 + kMargin - 0.5, y0 + kMargin - 0.5);
+        }
+      }
+    }
+    auto [lg, of] = Run(torch::stack(crops));
+    auto L = lg.accessor<float, 4>();
+    auto O = of.accessor<float, 4>();
+    for (size_t k = 0; k < dets->size(); ++k) {
+      double sx = 0, sy = 0;
+      int n = 0;
+      for (int m = 0; m < 9; ++m) {
+        const size_t c = k * 9 + m;
+        if (!(L[c][0][0][0] > 0)) continue;
+        sx += static_cast<float>(O[c][0][0][0] * kCell) + origin[c].first;
+        sy += static_cast<float>(O[c][1][0][0] * kCell) + origin[c].second;
+        ++n;
+      }
+      if (n > 0) {
+        (*dets)[k].x = sx / n;
+        (*dets)[k].y = sy / n;
+      }
+    }
+  }
+
+  Options o_;
+  std::filesystem::path path_;
+  torch::jit::Module module_;
+};
+
+}  // namespace
+}  // namespace suitcap
+
+SUITCAP_CORNER_DETECTOR_PLUGIN(
+    suitcap::CnnCornerDetector, "cnn", "1.0.0",
+    "CornerdetNet (paper A.1) on libtorch: FCN + pre-filter + 3 px clustering + re-crops")

@@ -1,0 +1,164 @@
+"""CornerdetNet (suitcap.cnn): FCN = per-crop evaluation, TorchScript round trip, the shipped model's
+accuracy on a freshly rendered held-out scene, and clear errors for bad model files."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+from suitcap.cnn import cornerdet as cd
+from suitcap.cnn import data
+
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
+SHIPPED = os.path.join(ROOT, "models", "cornerdet", "cornerdet.pt")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _threads():
+    old = torch.get_num_threads()
+    torch.set_num_threads(2)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="module")
+def heldout_capture(tmp_path_factory):
+    """A tiny studio scene no model was trained on: new actor seed, yoga, held-out glyph styles."""
+    from suitcap.studio.studio import generate
+
+    out = tmp_path_factory.mktemp("cnn") / "heldout"
+    generate(out, "tiny", 4242, {"motion": "yoga", "styles": "heldout"}, progress=False)
+    return out
+
+
+def test_fcn_equals_per_crop_evaluation():
+    torch.manual_seed(0)
+    m = cd.CornerdetNet().eval()
+    for p in m.parameters():  # untrained BN statistics would hide nothing, but make it non-trivial
+        p.data.normal_(0, 0.5)
+    img = torch.rand(1, 1, 8 * 5 + 12, 8 * 7 + 12)
+    with torch.no_grad():
+        lg, of = m(img)
+        crops = torch.stack([img[0, :, 8 * i : 8 * i + 20, 8 * j : 8 * j + 20] for i in range(5) for j in range(7)])
+        lg2, of2 = m(crops)
+    assert lg.shape == (1, 1, 5, 7) and of.shape == (1, 2, 5, 7)
+    assert lg2.shape == (35, 1, 1, 1)
+    # float rounding only: the two evaluations sum the same products in other orders
+    assert torch.allclose(lg.flatten(), lg2.flatten(), atol=1e-5)
+    assert torch.allclose(of.permute(0, 2, 3, 1).reshape(-1, 2), of2[:, :, 0, 0], atol=1e-6)
+
+
+def test_cell_targets_follow_the_pixel_centre_convention():
+    # cell (0, 0) holds x, y in [5.5, 13.5) of the patch (6 px margin, pixel centres)
+    lab, msk, off = data.cell_targets(np.array([[5.5, 13.4], [21.5, 5.5]]), np.array([[9.0, 29.0]]), 3, 3)
+    assert lab[0, 0] == 1 and lab[0, 2] == 1 and lab.sum() == 2
+    np.testing.assert_allclose(off[:, 0, 0], [0.0, 7.9 / 8], atol=1e-6)
+    assert msk[2, 0] == 0 and msk.sum() == 8
+
+
+def test_torchscript_export_round_trip(tmp_path):
+    torch.manual_seed(1)
+    m = cd.CornerdetNet().eval()
+    sha = cd.export(m, tmp_path / "m.pt")
+    loaded = cd.load(tmp_path / "m.pt", sha256=sha)
+    assert loaded.sha256 == sha and loaded.meta["format"] == "suitcap.cornerdet" and loaded.meta["cell"] == 8
+    x = torch.rand(2, 1, 36, 44)
+    with torch.no_grad():
+        a, b = m(x), loaded(x)
+    assert b[0].shape == (2, 1, 3, 4) and b[1].shape == (2, 2, 3, 4)
+    assert torch.allclose(a[0], b[0], atol=1e-5) and torch.allclose(a[1], b[1], atol=1e-6)
+
+
+def test_bad_model_files_give_clear_errors(tmp_path):
+    with pytest.raises(cd.ModelError, match="not found"):
+        cd.load(tmp_path / "missing.pt")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a model at all")
+    with pytest.raises(cd.ModelError, match="not a TorchScript model"):
+        cd.load(junk)
+    good = tmp_path / "good.pt"
+    cd.export(cd.CornerdetNet().eval(), good)
+    with pytest.raises(cd.ModelError, match="does not match the pinned"):
+        cd.load(good, sha256="0" * 64)
+    plain = tmp_path / "plain.pt"  # a TorchScript model without the suitcap.json signature
+    torch.jit.save(torch.jit.script(cd.CornerdetNet().eval()), str(plain))
+    with pytest.raises(cd.ModelError, match="signature"):
+        cd.load(plain)
+    wrong = tmp_path / "wrong.pt"  # right metadata, wrong outputs
+    torch.jit.save(
+        torch.jit.script(torch.nn.Conv2d(1, 3, 20, 8)),
+        str(wrong),
+        _extra_files={"suitcap.json": json.dumps(cd.signature())},
+    )
+    with pytest.raises(cd.ModelError, match="outputs"):
+        cd.load(wrong)
+
+
+def test_shipped_model_is_pinned():
+    meta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "model.json")))
+    assert cd.sha256_file(SHIPPED) == meta["sha256"]
+    assert os.path.getsize(SHIPPED) < 1 << 20
+
+
+def test_prefilter_costs_nothing_and_tiles_equal_the_full_fcn(heldout_capture):
+    model = cd.load(SHIPPED)
+    img = data.read_grey(heldout_capture / "images" / "cam01" / "000000.png")
+    full = cd.detect(model, img, cd.DetectOptions(min_contrast=0))
+    tiled = cd.detect(model, img, cd.DetectOptions(min_contrast=cd.PREFILTER_CONTRAST))
+    assert len(full) == len(tiled) and len(full) > 50
+    np.testing.assert_allclose(full, tiled, atol=1e-4)
+
+
+def test_shipped_model_on_heldout_studio_scene(heldout_capture):
+    from suitcap.cnn.train_cornerdet import score
+
+    model = cd.load(SHIPPED)
+    m = score(model, data.load_capture(heldout_capture))
+    # Measured with the shipped model (seed 4242, yoga, held-out styles, 3 cameras x 2 frames, 766 visible
+    # corners): recall 0.983, precision 0.551 (0.722 without FPs on X-junctions the truth omits), localisation
+    # mean 0.118 px, p99 0.650 px. Bounds sit a little below: a retrained model or another torch build may
+    # move single detections (each corner is 0.13 % of recall here).
+    assert m["visible"] > 500
+    assert m["recall"] >= 0.97, m
+    assert m["precision"] >= 0.50, m
+    assert m["precision_xj"] >= 0.66, m
+    assert m["loc_err_px"]["mean"] <= 0.15, m
+    assert m["loc_err_px"]["p99"] <= 0.8, m
+
+
+def _cnn_plugin_dirs():
+    """Plugin folders holding the built `cnn` plugin: the installed ones, the dev build, $SUITCAP_CNN_PLUGIN_DIR."""
+    import suitcap
+
+    dirs = list(suitcap.plugin_dirs())
+    dirs += [os.path.join(ROOT, "build", b, "lib", "suitcap", "plugins") for b in ("py", "cnn-dev")]
+    if os.environ.get("SUITCAP_CNN_PLUGIN_DIR"):
+        dirs.insert(0, os.environ["SUITCAP_CNN_PLUGIN_DIR"])
+    return [d for d in dirs if os.path.isfile(os.path.join(d, "suitcap_cnn.suitcap-plugin.json"))]
+
+
+def test_cpp_plugin_matches_python(heldout_capture):
+    """The libtorch plugin `cnn` and suitcap.cnn.cornerdet.detect agree to 1e-4 px on a studio image."""
+    import suitcap
+
+    try:
+        core = suitcap.core()
+    except ImportError:
+        pytest.skip("suitcap._core is not built")
+    dirs = _cnn_plugin_dirs()
+    if not dirs:
+        pytest.skip("the cnn plugin is not built (it needs the torch wheel at build time)")
+    meta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "model.json")))
+    cfg = os.path.join(ROOT, "configs", "cnn.yaml")
+    over = [f"corner_detector.model={os.path.abspath(SHIPPED)}", f"corner_detector.sha256={meta['sha256']}"]
+    pipe = core.Pipeline(cfg, over, dirs[:1] + list(suitcap.plugin_dirs()))
+    model = cd.load(SHIPPED)
+    for cam in ("cam00", "cam01"):
+        path = heldout_capture / "images" / cam / "000000.png"
+        img8 = __import__("cv2").imread(str(path), 0)
+        cpp = np.array(pipe.detect_corners(img8), np.float64).reshape(-1, 3)
+        py = cd.detect(model, img8)
+        assert len(cpp) == len(py) > 50
+        np.testing.assert_allclose(cpp[:, :2], py[:, :2], atol=1e-4)
+        np.testing.assert_allclose(cpp[:, 2], py[:, 2], atol=1e-4)
