@@ -146,7 +146,6 @@ def make_panels(tm: bodymod.Template) -> tuple[list[Panel], np.ndarray]:
     """Split the template into panels; returns the panels and the per-face panel index (-1 = uncovered)."""
     islands = _uv_islands(tm)
     nisl = islands.max() + 1
-    verts = tm.uv_to_vertex
     # anny's own UV areas identify the islands robustly: the body is by far the largest
     area = np.zeros(nisl)
     u2 = tm.uv[tm.faces_uv]
@@ -156,10 +155,6 @@ def make_panels(tm: bodymod.Template) -> tuple[list[Panel], np.ndarray]:
     groups = {
         n: dense[:, [i for i, lab in enumerate(tm.bone_labels) if p(lab)]].sum(1) for n, p in PANEL_GROUPS.items()
     }
-    head_w = groups["neck"]
-    hand_w = dense[
-        :, [i for i, lab in enumerate(tm.bone_labels) if lab.startswith(("finger", "metacarpal", "wrist"))]
-    ].sum(1)
     foot_w = dense[:, [i for i, lab in enumerate(tm.bone_labels) if lab.startswith(("foot", "toe"))]].sum(1)
     body_isl = int(np.argmax(area))
     names = list(PANEL_GROUPS)
@@ -167,8 +162,7 @@ def make_panels(tm: bodymod.Template) -> tuple[list[Panel], np.ndarray]:
     all_names = names + ["torso", "sock.L", "sock.R"]
     G = np.stack([groups[n] for n in names], 1)[tm.faces].mean(1)  # (M, groups)
     fb = islands == body_isl
-    lab = np.where(G.max(1) > 0.5, G.argmax(1), names.index("neck") + 1 + len(names) - len(names))
-    lab = np.where(G.max(1) > 0.5, G.argmax(1), len(names))  # torso
+    lab = np.where(G.max(1) > 0.5, G.argmax(1), len(names))  # else: torso
     face_label[fb] = lab[fb]
     # the feet islands: mostly foot/toe weight, one per side
     for i in range(nisl):
@@ -177,7 +171,7 @@ def make_panels(tm: bodymod.Template) -> tuple[list[Panel], np.ndarray]:
         m = islands == i
         fv = np.unique(tm.faces[m])
         if foot_w[fv].mean() > 0.5:
-            side = "L" if tm.bone_labels and groups["leg.L"][fv].mean() > groups["leg.R"][fv].mean() else "R"
+            side = "L" if groups["leg.L"][fv].mean() > groups["leg.R"][fv].mean() else "R"
             face_label[m] = all_names.index(f"sock.{side}")
     # smooth stray bits: components smaller than the label's largest go to the most common neighbour
     for _ in range(3):
@@ -198,7 +192,6 @@ def make_panels(tm: bodymod.Template) -> tuple[list[Panel], np.ndarray]:
                 changed = True
         if not changed:
             break
-    del head_w, hand_w, verts
     panel_of_face = np.full(len(tm.faces), -1)
     panels = []
     for li, name in enumerate(all_names):
