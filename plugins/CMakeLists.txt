@@ -54,6 +54,32 @@ if(TARGET suitcap::torch)
     COMMAND ${CMAKE_COMMAND} -E copy_if_different ${PROJECT_SOURCE_DIR}/models/cornerdet/cornerdet.pt ${SUITCAP_MODEL_DIR}/cornerdet.pt
     COMMENT "shipped CornerdetNet model" VERBATIM)
   install(FILES ${PROJECT_SOURCE_DIR}/models/cornerdet/cornerdet.pt DESTINATION ${SUITCAP_PLUGIN_DEST}/../models)
+
+  # RejectorNet + RecogNet quad classifier (plugin name `cnn` too: the registry
+  # keys on (stage, name)); its shipped models are its defaults, next to
+  # cornerdet.pt. Until they are trained the plugin builds without them (it
+  # then needs rejector_model / recognet_model); re-run cmake once they exist.
+  suitcap_add_plugin(cnn_quads SOURCES cnn_quads/cnn_quads.cc LIBS suitcap::torch OpenSSL::Crypto opencv_core nlohmann_json::nlohmann_json ${CMAKE_DL_LIBS})
+  set_target_properties(suitcap_cnn_quads PROPERTIES BUILD_RPATH "${SUITCAP_TORCH_DIR}/lib" INSTALL_RPATH "${SUITCAP_TORCH_DIR}/lib")
+  # (A file dependency rather than POST_BUILD, so a retrained model is copied
+  # again without relinking the plugin.)
+  set(_quadnet_copies "")
+  foreach(_net rejector recognet)
+    set(_model ${PROJECT_SOURCE_DIR}/models/quadnets/${_net}.pt)
+    if(EXISTS ${_model})
+      add_custom_command(OUTPUT ${SUITCAP_MODEL_DIR}/${_net}.pt
+        COMMAND ${CMAKE_COMMAND} -E copy_if_different ${_model} ${SUITCAP_MODEL_DIR}/${_net}.pt
+        DEPENDS ${_model} COMMENT "shipped ${_net} model" VERBATIM)
+      list(APPEND _quadnet_copies ${SUITCAP_MODEL_DIR}/${_net}.pt)
+      install(FILES ${_model} DESTINATION ${SUITCAP_PLUGIN_DEST}/../models)
+    else()
+      message(STATUS "models/quadnets/${_net}.pt not found: the cnn quad classifier is built without its shipped model")
+    endif()
+  endforeach()
+  if(_quadnet_copies)
+    add_custom_target(suitcap_quadnet_models DEPENDS ${_quadnet_copies})
+    add_dependencies(suitcap_cnn_quads suitcap_quadnet_models)
+  endif()
 endif()
 
 if(SUITCAP_BUILD_TESTS)

@@ -12,6 +12,9 @@ import sys
 from .calibrate.cli import HELP as _CALIBRATE_HELP
 from .calibrate.cli import add_arguments as _add_calibrate
 from .calibrate.cli import run as _run_calibrate
+from .compare import HELP as _COMPARE_HELP
+from .compare import add_arguments as _add_compare
+from .compare import run as _run_compare
 
 
 # --------------------------------------------------------------------------
@@ -181,6 +184,7 @@ COMMANDS = {
     "synth": (_add_synth, _run_synth, "generate synthetic captures"),
     "eval": (_add_eval, _run_eval, "score a run folder against a capture's truth"),
     "calibrate": (_add_calibrate, _run_calibrate, _CALIBRATE_HELP),
+    "compare": (_add_compare, _run_compare, _COMPARE_HELP),
 }
 
 

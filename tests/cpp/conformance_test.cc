@@ -141,6 +141,16 @@ INSTANTIATE_TEST_SUITE_P(AllPlugins, CornerDetectorConformance,
 // ------------------------------------------------------------------ quads --
 class QuadClassifierConformance : public ::testing::TestWithParam<std::string> {
  protected:
+  // The `cnn` quad classifier's defaults are its shipped models
+  // (models/quadnets/, copied next to the plugins); a build made before they
+  // exist has none to test.
+  void SetUp() override {
+    const auto models = PluginDir().parent_path() / "models";
+    if (GetParam() == "cnn" && !(std::filesystem::exists(models / "rejector.pt") &&
+                                 std::filesystem::exists(models / "recognet.pt"))) {
+      GTEST_SKIP() << "no shipped RejectorNet / RecogNet in " << models;
+    }
+  }
   std::unique_ptr<QuadClassifier> Make() { return registry_.CreateQuadClassifier(GetParam(), {}); }
   PluginRegistry registry_{{PluginDir()}};
 };

@@ -44,7 +44,12 @@ TEST(PluginLoader, ListsTheShippedPluginsFromManifests) {
 #else
   EXPECT_EQ(reg.Names(Stage::kCornerDetector), (std::vector<std::string>{"harris", "shitomasi"}));
 #endif
+#ifdef SUITCAP_TEST_HAVE_CNN_QUADS  // the same name for another stage: the registry keys on (stage, name)
+  EXPECT_EQ(reg.Names(Stage::kQuadClassifier), (std::vector<std::string>{"cnn", "tesseract"}));
+  EXPECT_EQ(reg.Get(Stage::kQuadClassifier, "cnn").library.filename(), "suitcap_cnn_quads.so");
+#else
   EXPECT_EQ(reg.Names(Stage::kQuadClassifier), (std::vector<std::string>{"tesseract"}));
+#endif
   EXPECT_EQ(reg.Names(Stage::kTriangulator), (std::vector<std::string>{"dlt", "ransac"}));
   EXPECT_EQ(reg.Names(Stage::kInpainter), (std::vector<std::string>{"none"}));
   const PluginManifest& h = reg.Get(Stage::kCornerDetector, "harris");
@@ -190,11 +195,17 @@ TEST(PluginLoader, ConcurrentCreationLoadsOnce) {
 }
 
 TEST(PluginLoader, GeneratedManifestMatchesLibrary) {
-  for (const char* name : {"harris", "shitomasi", "tesseract", "ransac", "dlt", "none"}) {
-    const fs::path lib = PluginDir() / (std::string("suitcap_") + name + ".so");
+  std::vector<std::string> names = {"harris", "shitomasi", "tesseract", "ransac", "dlt", "none"};
+#ifdef SUITCAP_TEST_HAVE_CNN
+  names.push_back("cnn");
+#endif
+#ifdef SUITCAP_TEST_HAVE_CNN_QUADS
+  names.push_back("cnn_quads");
+#endif
+  for (const std::string& name : names) {
+    const fs::path lib = PluginDir() / ("suitcap_" + name + ".so");
     const PluginManifest from_lib = DescribeLibrary(lib);
-    const PluginManifest from_file =
-        ReadManifest(PluginDir() / (std::string("suitcap_") + name + ".suitcap-plugin.json"));
+    const PluginManifest from_file = ReadManifest(PluginDir() / ("suitcap_" + name + ".suitcap-plugin.json"));
     EXPECT_EQ(from_lib.name, from_file.name);
     EXPECT_EQ(from_lib.version, from_file.version);
     ASSERT_EQ(from_lib.options.size(), from_file.options.size());

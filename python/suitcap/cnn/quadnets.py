@@ -1,0 +1,205 @@
+"""RejectorNet and RecogNet: the quad classifiers (paper §3.2, appendix A.2), their TorchScript
+export and the reference implementation of the `cnn` quad-classifier plugin's decision rule.
+
+Both networks read the run-time candidate generator's rectified 104×104 images (a 64×64 white
+square with a 20 px margin showing its neighbours; ``suitcap._core.candidate_quads``).
+
+**RejectorNet** answers, for each of the four orientations of a candidate, "is this a valid
+white square whose code is upright when candidate corner o is put at the top-left, with all
+four corners in place and the code legible?". The four orientations of a candidate are exact
+90° rotations of one another (orientation o = ``np.rot90(orientation 0, o)``), so instead of
+running a binary classifier four times (the paper) it reads orientation 0 once and outputs
+four logits, logit o for orientation o — the same decision at a quarter of the cost, trained
+with all four rotations as augmentation (docs/cnn.md measures it). The paper's bottleneck was
+exactly this network on too many candidates.
+
+**RecogNet** reads the two characters of an upright square: two 25-way heads.
+
+Both take grey values in [0, 1] and normalise each image themselves (zero mean, unit
+standard deviation), so exposure does not matter to the caller, and start by averaging 2×2
+pixels: in 4000×2160 frames the inner square is 18–30 px wide, so the 64 px rectified square
+is already a 2–3× upsampling and 52×52 loses nothing.
+
+Signatures (v1; also in each file's ``suitcap.json`` extra file, checked by the plugin):
+
+```
+rejector:  forward(x: float32 [N, 1, 104, 104] orientation-0 images) -> float32 [N, 4] logits
+recognet:  forward(x: float32 [N, 1, 104, 104] upright images)      -> float32 [N, 2, 25] logits
+```
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+ALPHABET = "1234567ABCDEFGJKLMPQRTUVY"
+SIZE, INNER, MARGIN = 104, 64, 20
+REJECTOR_FORMAT, RECOGNET_FORMAT, VERSION = "suitcap.rejector", "suitcap.recognet", 1
+
+
+class _Normalise(nn.Module):
+    """Per-image zero mean / unit std, then 2×2 average pooling (104 → 52)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = nn.functional.avg_pool2d(x, 2)
+        m = x.mean(dim=(2, 3), keepdim=True)
+        s = x.std(dim=(2, 3), keepdim=True)
+        return (x - m) / (s + 0.02)
+
+
+def _block(cin: int, cout: int) -> list[nn.Module]:
+    return [
+        nn.Conv2d(cin, cout, 3, padding=1, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+        nn.MaxPool2d(2),
+    ]
+
+
+class RejectorNet(nn.Module):
+    """52² → 26² → 13² → 6² conv blocks, then 4 upright logits. ~2 M MAC per candidate."""
+
+    def __init__(self, channels=(12, 24, 32), hidden=48):
+        super().__init__()
+        c1, c2, c3 = channels
+        self.channels, self.hidden = tuple(channels), hidden
+        self.pre = _Normalise()
+        self.features = nn.Sequential(*_block(1, c1), *_block(c1, c2), *_block(c2, c3))
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(c3 * 36, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 4))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(self.pre(x)))
+
+
+class RecogNet(nn.Module):
+    """The central 80² of the upright image (the square and 8 px around it) averaged to 40², three
+    conv blocks (40² → 20² → 10² → 5²), then two 25-way heads (first, second character).
+
+    Trained to read upright codes and to be unsure (uniform output) on anything else — a square
+    turned by 90°, 180° or 270°, or an invalid candidate — so a wrong orientation from RejectorNet
+    gets a low code confidence and is rejected instead of mislabeling four corners.
+    """
+
+    def __init__(self, channels=(16, 32, 64), hidden=192, dropout=0.3, n_classes=25):
+        super().__init__()
+        c1, c2, c3 = channels
+        self.channels, self.hidden, self.n_classes = tuple(channels), hidden, n_classes
+        self.crop = 12  # pixels cut off each side of the 104² input
+        self.pre = _Normalise()
+        self.features = nn.Sequential(*_block(1, c1), *_block(c1, c2), *_block(c2, c3))
+        self.trunk = nn.Sequential(
+            nn.Flatten(), nn.Dropout(dropout), nn.Linear(c3 * 25, hidden), nn.ReLU(inplace=True), nn.Dropout(dropout)
+        )
+        self.heads = nn.Linear(hidden, 2 * n_classes)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x[:, :, self.crop : x.shape[2] - self.crop, self.crop : x.shape[3] - self.crop]
+        return self.heads(self.trunk(self.features(self.pre(x)))).view(-1, 2, self.n_classes)
+
+
+# ----------------------------------------------------------------------------- export / load
+
+
+def _meta(fmt: str) -> dict:
+    m = {"format": fmt, "version": VERSION, "size": SIZE, "inner": INNER, "margin": MARGIN}
+    if fmt == RECOGNET_FORMAT:
+        m["alphabet"] = ALPHABET
+    return m
+
+
+def _export(model: nn.Module, path, fmt: str) -> str:
+    model = model.eval()
+    scripted = torch.jit.freeze(torch.jit.script(model))
+    buf = io.BytesIO()
+    torch.jit.save(scripted, buf, _extra_files={"suitcap.json": json.dumps(_meta(fmt))})
+    data = buf.getvalue()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+    return hashlib.sha256(data).hexdigest()
+
+
+def export_rejector(model: RejectorNet, path) -> str:
+    """Write TorchScript (frozen, batch norm folded) with its suitcap.json; returns the SHA-256."""
+    return _export(model, path, REJECTOR_FORMAT)
+
+
+def export_recognet(model: RecogNet, path) -> str:
+    return _export(model, path, RECOGNET_FORMAT)
+
+
+def load(path, fmt: str, sha256: str = ""):
+    """A TorchScript quad classifier, checked like the plugin does (SHA-256, format, layout)."""
+    path = Path(path)
+    data = path.read_bytes()
+    if sha256 and hashlib.sha256(data).hexdigest() != sha256:
+        raise ValueError(f"{path}: SHA-256 {hashlib.sha256(data).hexdigest()} is not the expected {sha256}")
+    extra = {"suitcap.json": ""}
+    m = torch.jit.load(io.BytesIO(data), map_location="cpu", _extra_files=extra)
+    meta = json.loads(extra["suitcap.json"] or "{}")
+    if meta.get("format") != fmt or meta.get("version") != VERSION:
+        raise ValueError(f"{path}: suitcap.json format {meta.get('format')!r} v{meta.get('version')}, want {fmt} v1")
+    for k, v in (("size", SIZE), ("inner", INNER), ("margin", MARGIN)):
+        if meta.get(k) != v:
+            raise ValueError(f"{path}: suitcap.json {k} = {meta.get(k)!r}, the candidate generator uses {v}")
+    return m.eval()
+
+
+# ----------------------------------------------------------------------------- the decision rule
+
+
+@dataclass
+class ClassifyOptions:
+    min_upright: float = 0.5  # rejector probability of the best orientation
+    max_other: float = 0.5  # ... and of every other orientation below this
+    min_code_confidence: float = 0.9  # the weaker head's softmax probability
+    batch: int = 512
+
+
+def _run(model, x: np.ndarray, batch: int) -> np.ndarray:
+    outs = []
+    with torch.inference_mode():
+        for s in range(0, len(x), batch):
+            t = torch.from_numpy(np.ascontiguousarray(x[s : s + batch], np.float32) / 255.0)[:, None]
+            outs.append(model(t).numpy())
+    return np.concatenate(outs) if outs else np.zeros((0,), np.float32)
+
+
+def classify(pixels: np.ndarray, rejector, recognet, options: ClassifyOptions | None = None):
+    """The `cnn` quad classifier plugin's rule on (N, 4, S, S) uint8 candidates (orientation 0 is read).
+
+    Returns [(candidate, orientation, code, confidence)] in candidate order, as the plugin does.
+    """
+    o = options or ClassifyOptions()
+    pixels = np.asarray(pixels)
+    if len(pixels) == 0:
+        return []
+    p = 1.0 / (1.0 + np.exp(-_run(rejector, pixels[:, 0], o.batch).astype(np.float64)))
+    best = np.argmax(p, axis=1)
+    pb = p[np.arange(len(p)), best]
+    other = np.where(np.eye(4, dtype=bool)[best], -1.0, p).max(axis=1)
+    ok = np.flatnonzero((pb >= o.min_upright) & (other < o.max_other))
+    if len(ok) == 0:
+        return []
+    up = np.stack([np.rot90(pixels[i, 0], best[i]) for i in ok])
+    logits = _run(recognet, up, o.batch).astype(np.float64)
+    e = np.exp(logits - logits.max(axis=2, keepdims=True))
+    prob = e / e.sum(axis=2, keepdims=True)
+    ch = prob.argmax(axis=2)
+    conf = prob.max(axis=2).min(axis=1)
+    out = []
+    for k, i in enumerate(ok):
+        if conf[k] >= o.min_code_confidence:
+            out.append((int(i), int(best[i]), ALPHABET[ch[k, 0]] + ALPHABET[ch[k, 1]], float(pb[i] * conf[k])))
+    return out

@@ -1,0 +1,434 @@
+"""Train RejectorNet or RecogNet, export it to TorchScript and write its model card.
+
+    python -m suitcap.cnn.data generate --out DATA                       # studio captures
+    python -m suitcap.cnn.quaddata generate --data DATA --out QUADS      # candidate-quad samples
+    python -m suitcap.cnn.quaddata synthetic --out QUADS/synthetic-train.npz
+    python -m suitcap.cnn.train_quadnets rejector --quads QUADS --out models/quadnets [--steps N]
+    python -m suitcap.cnn.train_quadnets recognet --quads QUADS --out models/quadnets [--steps N]
+
+Seeded (numpy + torch), ``--threads`` CPU threads (or CUDA when available and ``--device cuda``).
+Checkpoints go to ``--work`` (``--resume`` continues from the last one); the result is
+``OUT/<net>.pt`` (TorchScript, suitcap.cnn.quadnets), ``OUT/<net>.json`` (SHA-256, signature,
+data, options, metrics) and ``OUT/MODEL_CARD-<net>.md``.
+
+Augmentation (B.2): RejectorNet — the four 90° rotations (labels follow), intensity (contrast,
+brightness, gamma), Gaussian blur, noise and a smooth elastic warp pinned at the four corners
+of the square (so a positive stays positive); displaced-corner negatives come from the data.
+RecogNet — much harsher: a random homography (corner error up to ~5 % of the side), small
+rotations, elastic warps, blur, noise and exposure changes, on real upright positives and the
+synthetic squares.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from . import quadnets as qn
+
+NETS = ("rejector", "recognet")
+
+
+def load_split(quads: Path, split: str) -> dict:
+    z = np.load(Path(quads) / f"quads-{split}.npz")
+    return {k: z[k] for k in ("pixels", "label", "code")} | {"meta": json.loads(str(z["meta"]))}
+
+
+# ----------------------------------------------------------------------------- augmentation
+
+_A, _B = qn.MARGIN - 0.5, qn.MARGIN - 0.5 + qn.INNER
+_CORNERS = np.array([[_A, _A], [_B, _A], [_B, _B], [_A, _B]], np.float32)
+_YY, _XX = np.mgrid[0 : qn.SIZE, 0 : qn.SIZE].astype(np.float32)
+
+
+def _pinned_weight() -> np.ndarray:
+    d = np.min(np.stack([np.hypot(_XX - x, _YY - y) for x, y in _CORNERS]), axis=0)
+    return np.clip(d / 16.0, 0, 1).astype(np.float32)
+
+
+_PIN = _pinned_weight()
+
+
+def _elastic(rng, img: np.ndarray, amp: float, pinned: bool) -> np.ndarray:
+    """Smooth random displacement (a 4×4 control grid, bicubic), zero at the corners when pinned."""
+    f = [
+        cv2.resize(rng.normal(0, amp, (4, 4)).astype(np.float32), (qn.SIZE, qn.SIZE), interpolation=cv2.INTER_CUBIC)
+        for _ in range(2)
+    ]
+    if pinned:
+        f = [g * _PIN for g in f]
+    return cv2.remap(img, _XX + f[0], _YY + f[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+
+
+def _photometric(rng, img: np.ndarray, strength: float) -> np.ndarray:
+    x = img.astype(np.float32) / 255.0
+    if rng.random() < 0.5:
+        x = cv2.GaussianBlur(x, (0, 0), rng.uniform(0.3, 1.0 + 1.5 * strength))
+    x = np.clip(x, 0, 1) ** math.exp(rng.uniform(-0.4, 0.4) * (1 + strength))
+    x = (x - 0.5) * math.exp(rng.uniform(-0.5, 0.3) * (1 + strength)) + 0.5 + rng.uniform(-0.15, 0.15)
+    x = x + rng.normal(0, rng.uniform(0, 0.02 + 0.03 * strength), x.shape)
+    return np.clip(x, 0, 1).astype(np.float32)
+
+
+def _homography_jitter(rng, img: np.ndarray, frac: float) -> np.ndarray:
+    src = _CORNERS
+    dst = src + rng.normal(0, frac * qn.INNER, (4, 2)).astype(np.float32)
+    ang = rng.uniform(-0.15, 0.15)
+    c = qn.SIZE / 2 - 0.5
+    rot = np.array([[math.cos(ang), -math.sin(ang)], [math.sin(ang), math.cos(ang)]], np.float32)
+    dst = (dst - c) @ rot.T * math.exp(rng.uniform(-0.08, 0.08)) + c
+    h = cv2.getPerspectiveTransform(src, dst.astype(np.float32))
+    return cv2.warpPerspective(img, h, (qn.SIZE, qn.SIZE), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+
+
+def rejector_batch(rng, d: dict, idx: np.ndarray, augment: bool):
+    x = np.empty((len(idx), 1, qn.SIZE, qn.SIZE), np.float32)
+    y = np.zeros((len(idx), 4), np.float32)
+    for n, i in enumerate(idx):
+        img, lab = d["pixels"][i], int(d["label"][i])
+        k = int(rng.integers(4)) if augment else 0
+        img = np.rot90(img, k)
+        if augment:
+            img = np.ascontiguousarray(img)
+            if rng.random() < 0.5:
+                img = _elastic(rng, img, rng.uniform(0.5, 3.0), pinned=True)
+            x[n, 0] = _photometric(rng, img, 0.0)
+        else:
+            x[n, 0] = img.astype(np.float32) / 255.0
+        if lab >= 0:
+            y[n, (lab - k) % 4] = 1.0
+    return torch.from_numpy(x), torch.from_numpy(y)
+
+
+REJECT_FRACTION = 0.25  # RecogNet samples that must give an unsure (uniform) read
+
+
+def recognet_batch(rng, pix: np.ndarray, codes: np.ndarray, idx: np.ndarray, augment: bool, negatives=None):
+    """Images and codes (N, 2); code -1 marks a 'reject' sample (target: the uniform distribution):
+    with negatives given, REJECT_FRACTION of the samples are an upright square turned by 90°, 180°
+    (most often: RejectorNet's likeliest mistake) or 270°, or an invalid candidate."""
+    x = np.empty((len(idx), 1, qn.SIZE, qn.SIZE), np.float32)
+    y = codes[idx].astype(np.int64)
+    for n, i in enumerate(idx):
+        img = pix[i]
+        if negatives is not None and rng.random() < REJECT_FRACTION:
+            y[n] = -1
+            if rng.random() < 0.5 or len(negatives) == 0:
+                img = np.rot90(img, 2 if rng.random() < 0.6 else int(rng.choice([1, 3])))
+            else:
+                img = np.rot90(negatives[rng.integers(len(negatives))], int(rng.integers(4)))
+        if augment:
+            img = np.ascontiguousarray(img)
+            if rng.random() < 0.8:
+                img = _homography_jitter(rng, img, rng.uniform(0.0, 0.05))
+            if rng.random() < 0.6:
+                img = _elastic(rng, img, rng.uniform(1.0, 5.0), pinned=False)
+            x[n, 0] = _photometric(rng, img, 1.0)
+        else:
+            x[n, 0] = img.astype(np.float32) / 255.0
+    return torch.from_numpy(x), torch.from_numpy(y)
+
+
+def recognet_loss(logits: torch.Tensor, y: torch.Tensor, smoothing: float = 0.05) -> torch.Tensor:
+    """Cross-entropy of both heads against the code (label-smoothed), or the uniform distribution
+    for reject samples (y = -1)."""
+    logp = torch.log_softmax(logits, dim=2)  # (N, 2, A)
+    a = logits.shape[2]
+    target = torch.full_like(logp, 1.0 / a)
+    ok = y >= 0
+    onehot = torch.nn.functional.one_hot(y.clamp(min=0), a).to(logp.dtype)
+    target = torch.where(ok[..., None], onehot * (1 - smoothing) + smoothing / a, target)
+    return -(target * logp).sum(2).mean() * 2
+
+
+def upright(d: dict):
+    """Upright images and codes of the positives of a split."""
+    keep = np.flatnonzero(d["label"] >= 0)
+    pix = np.stack([np.rot90(d["pixels"][i], int(d["label"][i])) for i in keep]) if len(keep) else d["pixels"][:0]
+    return np.ascontiguousarray(pix), d["code"][keep]
+
+
+# ----------------------------------------------------------------------------- metrics
+
+
+def _predict(model, pix: np.ndarray, batch=512) -> np.ndarray:
+    model.eval()
+    out = []
+    with torch.inference_mode():
+        for s in range(0, len(pix), batch):
+            out.append(model(torch.from_numpy(pix[s : s + batch].astype(np.float32) / 255.0)[:, None]).numpy())
+    return np.concatenate(out)
+
+
+def rejector_metrics(model, d: dict, min_upright=0.5, max_other=0.5) -> dict:
+    """Candidate-level decisions of the plugin's rule (quadnets.classify step 2) on a split."""
+    keep = d["label"] != -2
+    lab = d["label"][keep].astype(int)
+    p = 1 / (1 + np.exp(-_predict(model, d["pixels"][keep]).astype(np.float64)))
+    best = p.argmax(1)
+    pb = p[np.arange(len(p)), best]
+    other = np.where(np.eye(4, dtype=bool)[best], -1, p).max(1)
+    acc = (pb >= min_upright) & (other < max_other)
+    pos = lab >= 0
+    return {
+        "positives": int(pos.sum()),
+        "negatives": int((~pos).sum()),
+        "tp": int((acc & pos & (best == lab)).sum()),
+        "wrong_orientation": int((acc & pos & (best != lab)).sum()),
+        "fp": int((acc & ~pos).sum()),
+        "recall": float((acc & pos & (best == lab)).sum() / max(pos.sum(), 1)),
+        "fp_rate": float((acc & ~pos).sum() / max((~pos).sum(), 1)),
+    }
+
+
+def _conf(model, pix):
+    logits = _predict(model, pix).astype(np.float64)
+    e = np.exp(logits - logits.max(2, keepdims=True))
+    prob = e / e.sum(2, keepdims=True)
+    return prob.argmax(2), prob.max(2).min(1)
+
+
+def recognet_metrics(model, pix: np.ndarray, codes: np.ndarray, min_conf=0.9) -> dict:
+    """Reading accuracy on upright squares, and how often a square turned by 180° / 90° is still
+    read with confidence >= min_conf (it should not be)."""
+    ch, conf = _conf(model, pix)
+    right = (ch == codes).all(1)
+    acc = conf >= min_conf
+    _, conf180 = _conf(model, np.ascontiguousarray(np.rot90(pix, 2, axes=(1, 2))))
+    _, conf90 = _conf(model, np.ascontiguousarray(np.rot90(pix, 1, axes=(1, 2))))
+    return {
+        "accepted_turned_180": int((conf180 >= min_conf).sum()),
+        "accepted_turned_90": int((conf90 >= min_conf).sum()),
+        "n": len(codes),
+        "accuracy": float(right.mean()) if len(codes) else 0.0,
+        "accepted": int(acc.sum()),
+        "accepted_wrong": int((acc & ~right).sum()),
+        "accepted_accuracy": float(right[acc].mean()) if acc.any() else 0.0,
+    }
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def train(
+    net: str,
+    quads: Path,
+    out: Path,
+    work: Path,
+    steps: int,
+    seed: int,
+    batch: int,
+    lr: float,
+    threads: int,
+    resume: bool,
+    synthetic: Path | None,
+    device: str = "cpu",
+    augment: bool = True,
+) -> dict:
+    torch.manual_seed(seed)
+    torch.set_num_threads(threads)
+    rng = np.random.default_rng(seed)
+    tr, va = load_split(quads, "train"), load_split(quads, "val")
+    te = load_split(quads, "test") if (Path(quads) / "quads-test.npz").is_file() else None
+    if net == "rejector":
+        model = qn.RejectorNet()
+        train_idx = np.flatnonzero(tr["label"] != -2)
+    else:
+        model = qn.RecogNet()
+        pix, codes = upright(tr)
+        n_real = len(codes)
+        if synthetic is not None:
+            z = np.load(synthetic)
+            pix, codes = np.concatenate([pix, z["pixels"]]), np.concatenate([codes, z["code"]])
+        train_idx = np.arange(len(codes))
+        va_pix, va_codes = upright(va)
+        negatives = tr["pixels"][tr["label"] == -1]
+    model.to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
+    work.mkdir(parents=True, exist_ok=True)
+    ckpt = work / f"{net}-last.pt"
+    start, t_prev = 0, 0.0
+    if resume and ckpt.is_file():
+        s = torch.load(ckpt, weights_only=False)
+        model.load_state_dict(s["model"])
+        opt.load_state_dict(s["opt"])
+        sched.load_state_dict(s["sched"])
+        rng = s["rng"]
+        start, t_prev = s["step"], s["seconds"]
+        torch.set_rng_state(s["torch_rng"])
+        print(f"[train {net}] resumed at step {start}", file=sys.stderr)
+    bce = nn.BCEWithLogitsLoss()
+    t0 = time.time() - t_prev
+    losses = []
+    for step in range(start, steps):
+        model.train()
+        idx = rng.choice(train_idx, batch)
+        if net == "rejector":
+            x, y = rejector_batch(rng, tr, idx, augment)
+            loss = bce(model(x.to(device)), y.to(device))
+        else:
+            x, y = recognet_batch(rng, pix, codes, idx, augment, negatives)
+            loss = recognet_loss(model(x.to(device)), y.to(device))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        if (step + 1) % 100 == 0 or step + 1 == steps:
+            el = time.time() - t0
+            rate = (step + 1 - start) / max(el - t_prev, 1e-9)
+            msg = (
+                f"[train {net}] step {step + 1}/{steps} loss {np.mean(losses[-100:]):.4f} "
+                f"{rate:.1f} it/s ETA {(steps - step - 1) / rate:.0f} s"
+            )
+            if (step + 1) % 1000 == 0 or step + 1 == steps:
+                model.cpu()
+                m = rejector_metrics(model, va) if net == "rejector" else recognet_metrics(model, va_pix, va_codes)
+                model.to(device)
+                msg += f" val {m}"
+                torch.save(
+                    {
+                        "model": model.state_dict(),
+                        "opt": opt.state_dict(),
+                        "sched": sched.state_dict(),
+                        "rng": rng,
+                        "step": step + 1,
+                        "seconds": el,
+                        "torch_rng": torch.get_rng_state(),
+                    },
+                    ckpt,
+                )
+            print(msg, file=sys.stderr, flush=True)
+    seconds = time.time() - t0
+    model.cpu().eval()
+    info = {
+        "net": net,
+        "steps": steps,
+        "batch": batch,
+        "lr": lr,
+        "seed": seed,
+        "threads": threads,
+        "seconds": round(seconds, 1),
+        "loss_first": float(np.mean(losses[: max(1, min(50, len(losses) // 5))])) if losses else None,
+        "loss_last": float(np.mean(losses[-max(1, min(50, len(losses) // 5)) :])) if losses else None,
+        "channels": list(model.channels),
+        "hidden": model.hidden,
+        "parameters": int(sum(p.numel() for p in model.parameters())),
+        "data": {"quads": str(quads), "train": tr["meta"], "val": va["meta"]},
+        "command": "python -m suitcap.cnn.train_quadnets " + " ".join(sys.argv[1:]),
+    }
+    if net == "rejector":
+        info["metrics"] = {"val": rejector_metrics(model, va)} | ({"test": rejector_metrics(model, te)} if te else {})
+        sha = qn.export_rejector(model, out / "rejector.pt")
+    else:
+        info["data"]["real_positives"] = int(n_real)
+        info["data"]["synthetic"] = int(len(codes) - n_real)
+        tp, tc = upright(te) if te else (None, None)
+        info["metrics"] = {"val": recognet_metrics(model, va_pix, va_codes)} | (
+            {"test": recognet_metrics(model, tp, tc)} if te else {}
+        )
+        sha = qn.export_recognet(model, out / "recognet.pt")
+    info["sha256"] = sha
+    info["file"] = f"{net}.pt"
+    tmp = out / f"{net}.json.tmp"
+    tmp.write_text(json.dumps(info, indent=1))
+    tmp.replace(out / f"{net}.json")
+    return info
+
+
+# ----------------------------------------------------------------------------- model card
+
+
+def _row(split: str, m: dict, keys) -> str:
+    return f"| {split} | " + " | ".join(f"{m[k]:.5f}" if isinstance(m[k], float) else str(m[k]) for k in keys) + " |"
+
+
+def model_card(out: Path) -> str:
+    """MODEL_CARD.md of the quad classifiers from OUT/rejector.json and OUT/recognet.json."""
+    lines = ["# RejectorNet and RecogNet (suitcap `cnn` quad classifier)", ""]
+    lines += [
+        "Signatures (also in each file's `suitcap.json` extra file): rejector `float32 [N, 1, 104, 104]` "
+        "orientation-0 rectified candidates, grey in [0, 1] -> `float32 [N, 4]` upright logits (logit o: "
+        "candidate corner o is the code's top-left); recognet `float32 [N, 1, 104, 104]` upright squares -> "
+        "`float32 [N, 2, 25]` character logits over the alphabet `1234567ABCDEFGJKLMPQRTUVY`. "
+        "See suitcap.cnn.quadnets and docs/cnn.md.",
+        "",
+    ]
+    for net in NETS:
+        f = Path(out) / f"{net}.json"
+        if not f.is_file():
+            continue
+        i = json.loads(f.read_text())
+        d = i["data"]
+        lines += [f"## {net}.pt", ""]
+        lines += [
+            f"- SHA-256 `{i['sha256']}`, {i['parameters']} parameters, channels {i['channels']}, hidden {i['hidden']}",
+            f"- command: `{i['command']}`",
+            f"- seed {i['seed']}, {i['steps']} steps of {i['batch']}, AdamW one-cycle lr {i['lr']}, "
+            f"{i['threads']} CPU thread(s), wall time {i['seconds']:.0f} s; loss {i['loss_first']:.4f} -> "
+            f"{i['loss_last']:.4f}",
+            "- data: candidate quads of the studio captures "
+            + ", ".join(c["name"] for c in d["train"]["captures"])
+            + f" (counts {d['train']['counts']})"
+            + (f"; {d['synthetic']} synthetic squares in the training glyph styles" if d.get("synthetic") else ""),
+            "- validation: " + ", ".join(c["name"] for c in d["val"]["captures"]),
+            "- held out from training: the test actors, the motion `yoga` and the glyph styles `heldout` "
+            "(urw-gothic-demi, rufscript)",
+            "",
+        ]
+        if net == "rejector":
+            keys = ["positives", "negatives", "tp", "wrong_orientation", "fp", "recall", "fp_rate"]
+            lines += ["Candidate-level decisions (min_upright 0.5, max_other 0.5):", ""]
+        else:
+            keys = ["n", "accuracy", "accepted", "accepted_wrong", "accepted_accuracy"]
+            lines += ["Upright valid squares (accepted: weaker head >= 0.9):", ""]
+        lines += ["| split | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+        lines += [_row(s, m, keys) for s, m in i["metrics"].items()]
+        lines += [""]
+    text = "\n".join(lines)
+    tmp = Path(out) / "MODEL_CARD.md.tmp"
+    tmp.write_text(text)
+    tmp.replace(Path(out) / "MODEL_CARD.md")
+    return text
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m suitcap.cnn.train_quadnets", description=__doc__.split("\n")[0])
+    ap.add_argument("net", choices=(*NETS, "card"), help="the network to train, or card: write OUT/MODEL_CARD.md")
+    ap.add_argument("--quads", type=Path, help="folder with quads-train/val/test.npz (quaddata)")
+    ap.add_argument("--synthetic", type=Path, help="synthetic squares npz (RecogNet)")
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--work", type=Path, default=Path("build/cnn/quadnets"))
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--resume", action="store_true")
+    a = ap.parse_args(argv)
+    if a.net == "card":
+        print(model_card(a.out))
+        return 0
+    if a.quads is None:
+        ap.error("--quads is required to train")
+    info = train(
+        a.net, a.quads, a.out, a.work, a.steps, a.seed, a.batch, a.lr, a.threads, a.resume, a.synthetic, a.device
+    )
+    print(json.dumps(info["metrics"], indent=1))
+    print(f"{a.out / info['file']}  sha256 {info['sha256']}  ({info['seconds']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

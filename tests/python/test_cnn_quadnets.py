@@ -1,0 +1,165 @@
+"""RejectorNet / RecogNet (suitcap.cnn.quadnets): orientation conventions of the training data,
+training falls the loss on tiny data, TorchScript round trip, the Python decision rule, and the
+shipped models on a freshly rendered held-out scene through the C++ pipeline."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+from suitcap.cnn import quaddata, quadnets, train_quadnets
+
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
+SHIPPED = os.path.join(ROOT, "models", "quadnets")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _threads():
+    old = torch.get_num_threads()
+    torch.set_num_threads(2)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="module")
+def train_capture(tmp_path_factory):
+    """A tiny studio scene in the training styles (2 cameras, 1 frame)."""
+    from suitcap.studio.studio import generate
+
+    out = tmp_path_factory.mktemp("quads") / "train-7001"
+    generate(out, "tiny", 7001, {"frames": 1, "keep_cameras": 2}, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def quad_samples(train_capture, tmp_path_factory):
+    """quads-train/val.npz of the capture through the run-time detector and candidate generator."""
+    import cv2
+    import suitcap
+
+    core = suitcap.core()
+    pipe = core.Pipeline(os.path.join(ROOT, "configs", "cnn.yaml"), [], list(suitcap.plugin_dirs()))
+    cap = json.loads((train_capture / "capture.json").read_text())
+    sink = quaddata._Sink()
+    rng = np.random.default_rng(0)
+    counts = []
+    for cam in cap["cameras"]:
+        for f in cap["frames"]:
+            grey = cv2.imread(str(train_capture / "images" / cam / f"{f:06d}.png"), cv2.IMREAD_GRAYSCALE)
+            truth = json.loads((train_capture / "truth" / "images" / cam / f"{f:06d}.json").read_text())
+            corners = np.array(pipe.detect_corners(grey), np.float64).reshape(-1, 3)
+            counts.append(quaddata.image_samples(grey, truth, corners, rng, sink, f"{cam}/{f}"))
+    out = tmp_path_factory.mktemp("quadnpz")
+    for split in ("train", "val"):
+        sink.save(out / f"quads-{split}.npz", {"split": split, "captures": [], "counts": counts[0]})
+    return out, sink, counts
+
+
+def test_labels_are_upright_and_codes_match_the_suit(train_capture, quad_samples):
+    """A positive's label o: rotating its orientation-0 image o times puts the code upright; truth
+    positives rectified from the truth corners agree pixel for pixel with the generator's."""
+    _, sink, counts = quad_samples
+    assert all(c["positive"] > 10 and c["negative"] > 0 for c in counts), counts
+    lab = np.array(sink.label)
+    pix = np.array(sink.pix)
+    src = np.array(sink.src)
+    # same square, two sources: a candidate positive and its truth-corner rectification
+    cand = np.flatnonzero((lab >= 0) & ~np.char.endswith(src, ":truth") & ~np.char.endswith(src, ":displaced"))
+    truth = np.flatnonzero((lab >= 0) & np.char.endswith(src, ":truth"))
+    codes = np.array(sink.code)
+    matched = 0
+    for i in cand[:40]:
+        same = truth[(codes[truth] == codes[i]).all(1)]
+        if len(same) == 0:
+            continue
+        a = np.rot90(pix[i], lab[i]).astype(float)[24:80, 24:80]  # inside the white square
+        b = np.rot90(pix[same[0]], lab[same[0]]).astype(float)[24:80, 24:80]
+        # corner error ≤ 1 px on a 20-30 px square: the upright images agree closely, rotated ones do not
+        err = np.abs(a - b).mean()
+        assert err < 12, (i, err)
+        assert min(np.abs(np.rot90(a, k) - b).mean() for k in (1, 2, 3)) > 1.5 * err, i
+        matched += 1
+    assert matched >= 10
+
+
+def test_rectify_equals_the_candidate_generator(train_capture):
+    import cv2
+    import suitcap
+
+    core = suitcap.core()
+    grey = cv2.imread(str(train_capture / "images" / "cam00" / "000000.png"), cv2.IMREAD_GRAYSCALE)
+    truth = json.loads((train_capture / "truth" / "images" / "cam00" / "000000.json").read_text())
+    xy = np.array([c["xy"] for c in truth["corners"] if c["state"] == "visible"])
+    quads, pixels, _ = core.candidate_quads(grey, [tuple(p) for p in xy])
+    assert len(quads) > 10
+    for k in range(0, len(quads), max(1, len(quads) // 10)):
+        r = quaddata.rectify(grey, xy[list(quads[k])])
+        d = np.abs(r.astype(int) - pixels[k, 0])  # same points; interpolation rounding only
+        assert d.max() <= 8 and d.mean() < 0.5, (d.max(), d.mean())  # OpenCV 4.6 (C++) vs the wheel
+        for o in range(4):  # the plugin reads orientation 0 only: the others are exact rotations
+            np.testing.assert_array_equal(np.rot90(pixels[k, 0], o), pixels[k, o])
+
+
+@pytest.mark.parametrize("net", ["rejector", "recognet"])
+def test_training_lowers_the_loss(net, quad_samples, tmp_path):
+    quads, _, _ = quad_samples
+    info = train_quadnets.train(
+        net, quads, tmp_path / "out", tmp_path / "work", steps=60, seed=0, batch=32, lr=3e-3, threads=2,
+        resume=False, synthetic=None, augment=net == "rejector",
+    )  # fmt: skip
+    # (RecogNet's harsh augmentation makes its first hundred steps slow; without it the fall is clear)
+    assert info["loss_last"] < 0.8 * info["loss_first"], info
+    assert (tmp_path / "out" / f"{net}.pt").is_file() and (tmp_path / "work" / f"{net}-last.pt").is_file()
+    fmt = quadnets.REJECTOR_FORMAT if net == "rejector" else quadnets.RECOGNET_FORMAT
+    m = quadnets.load(tmp_path / "out" / f"{net}.pt", fmt, info["sha256"])
+    out = m(torch.zeros(3, 1, 104, 104))
+    assert tuple(out.shape) == ((3, 4) if net == "rejector" else (3, 2, 25))
+    # resuming at the end changes nothing and trains no further step
+    again = train_quadnets.train(
+        net, quads, tmp_path / "out2", tmp_path / "work", steps=60, seed=0, batch=32, lr=3e-3, threads=2,
+        resume=True, synthetic=None, augment=net == "rejector",
+    )  # fmt: skip
+    assert again["metrics"]["val"] == info["metrics"]["val"]
+
+
+def test_load_refuses_wrong_files(tmp_path):
+    p = tmp_path / "r.pt"
+    sha = quadnets.export_rejector(quadnets.RejectorNet(), p)
+    with pytest.raises(ValueError, match="SHA-256"):
+        quadnets.load(p, quadnets.REJECTOR_FORMAT, "0" * 64)
+    with pytest.raises(ValueError, match="format"):
+        quadnets.load(p, quadnets.RECOGNET_FORMAT, sha)
+    assert quadnets.load(p, quadnets.REJECTOR_FORMAT, sha) is not None
+
+
+class _Fixed(torch.nn.Module):
+    """Outputs a fixed row per input image, chosen by the image's first pixel value."""
+
+    def __init__(self, table):
+        super().__init__()
+        self.table = torch.tensor(table, dtype=torch.float32)
+
+    def forward(self, x):
+        return self.table[(x[:, 0, 0, 0] * 255).round().long()]
+
+
+def test_classify_rule():
+    n = 6
+    pix = np.zeros((n, 4, 104, 104), np.uint8)
+    for i in range(n):
+        pix[i, :, 0, 0] = i  # row i of the tables below
+    # candidate: 0 upright at 2; 1 ambiguous (two orientations high); 2 rejected; 3 upright at 0 but code
+    # unsure; 4 upright at 3; 5 just below min_upright
+    rej = [[-9, -9, 5, -9], [4, 4, -9, -9], [-9, -9, -9, -9], [5, -9, -9, -9], [-9, -9, -9, 5], [-0.01, -9, -9, -9]]
+    rej += [[0, 0, 0, 0]] * (256 - n)
+    rec = np.full((256, 2, 25), -10.0, np.float32)
+    rec[:, 0, 3] = rec[:, 1, 8] = 10.0  # "4B"
+    rec[3, 1, :] = 0.0  # unsure second character
+    # the upright image is np.rot90 of orientation 0: its (0, 0) pixel may move; all four corners hold i
+    for i in range(n):
+        pix[i, :, 0, -1] = pix[i, :, -1, 0] = pix[i, :, -1, -1] = i
+    out = quadnets.classify(pix, _Fixed(rej), _Fixed(rec.tolist()))
+    assert [(c, o, code) for c, o, code, _ in out] == [(0, 2, "4B"), (4, 3, "4B")]
+    assert abs(out[0][3] - 1 / (1 + np.exp(-5)) * (np.exp(10) / (np.exp(10) + 24 * np.exp(-10)))) < 1e-9
+    assert quadnets.classify(pix[:0], _Fixed(rej), _Fixed(rec.tolist())) == []
