@@ -18,16 +18,20 @@
 //                         (i, 0) (suitcap.cnn.quadnets: a quarter the cost);
 //        in chunks of `batch` images either way.
 //   2. Per candidate: o* = argmax_o p[i][o] (ties -> lowest o), second =
-//        max_{o != o*} p[i][o]. It goes on to be read iff
-//        p[i][o*] >= min_upright and second < max_other (an ambiguous
-//        orientation is rejected: a missing label is cheaper than a wrong one).
-//   3. RecogNet on the accepted candidates' images (i, o*) (chunks of
-//        `batch`) -> logits [n, 2, A]; softmax over A per head; c_k = argmax
-//        (first index on ties), conf_k = its probability; code =
-//        alphabet[c_0] alphabet[c_1]; code confidence = min(conf_0, conf_1).
-//   4. Kept iff code confidence >= min_code_confidence; result
-//        {candidate i, orientation o*, code, confidence = p[i][o*] * code
-//        confidence}, in candidate order.
+//        max p[i][o] over o != o* (with half_turn, over the perpendicular
+//        o* +- 1 only). It goes on to be read iff p[i][o*] >= min_upright and
+//        second < max_other (an ambiguous orientation is rejected: a missing
+//        label is cheaper than a wrong one).
+//   3. RecogNet on the images (i, o*) — with half_turn also (i, o* + 2) —
+//        (chunks of `batch`) -> logits [n, 2, A]; softmax over A per head;
+//        c_k = argmax (first index on ties), conf_k = its probability; code =
+//        alphabet[c_0] alphabet[c_1]; read confidence = min(conf_0, conf_1).
+//   4. With half_turn the surer of the two reads wins (o* on ties) and the
+//        other read's confidence must be < max_flipped (RecogNet is trained
+//        to be unsure on turned squares: a half-turned read that is also
+//        confident is ambiguous). Kept iff the read confidence >=
+//        min_code_confidence; result {candidate i, orientation, code,
+//        confidence = p[i][o*] * read confidence}, in candidate order.
 //
 // The networks run in float32; sigmoid, softmax, the products and the
 // comparisons with the options are computed in double from the float32
@@ -164,8 +168,14 @@ class CnnQuadClassifier : public QuadClassifier {
     std::string recognet_sha256 = "";
     // Least RejectorNet probability of the best orientation (step 2).
     double min_upright = 0.5;
-    // The other three orientations' probabilities must stay below this.
+    // The other orientations' probabilities must stay below this (with
+    // half_turn: the two perpendicular ones).
     double max_other = 0.5;
+    // RecogNet decides between o* and its half turn o* + 2 (RejectorNet's
+    // likeliest mistake): it reads both, the surer read wins and the other
+    // one's confidence must stay below max_flipped.
+    bool half_turn = true;
+    double max_flipped = 0.5;
     // Least per-character RecogNet probability (the weaker head; step 4).
     double min_code_confidence = 0.9;
     // Images per network call (memory: batch * S^2 * 4 bytes of input).
@@ -190,6 +200,7 @@ class CnnQuadClassifier : public QuadClassifier {
       if (!(max_other > 0 && max_other <= 1)) return fail("'max_other': must be in (0, 1]");
       if (!(min_code_confidence >= 0 && min_code_confidence <= 1))
         return fail("'min_code_confidence': must be in [0, 1]");
+      if (!(max_flipped > 0 && max_flipped <= 1)) return fail("'max_flipped': must be in (0, 1]");
       if (batch < 1 || batch > 65536) return fail("'batch': must be in [1, 65536]");
       if (threads < 0) return fail("'threads': must be >= 0");
       if (rectified_inner < 8 || rectified_inner > 1024)
@@ -213,7 +224,10 @@ class CnnQuadClassifier : public QuadClassifier {
         .Add("min_upright", &Options::min_upright,
              "read a candidate if its best orientation's RejectorNet probability is >= this")
         .Add("max_other", &Options::max_other,
-             "... and the other three orientations' probabilities are all < this")
+             "... and the other orientations' (half_turn: the perpendicular ones') probabilities < this")
+        .Add("half_turn", &Options::half_turn,
+             "RecogNet reads o* and its half turn; the surer read wins, the other must be unsure")
+        .Add("max_flipped", &Options::max_flipped, "half_turn: the other read's confidence must be < this")
         .Add("min_code_confidence", &Options::min_code_confidence,
              "keep a code if both RecogNet characters have probability >= this")
         .Add("batch", &Options::batch, "images per network call")
@@ -310,7 +324,8 @@ class CnnQuadClassifier : public QuadClassifier {
       }
     }
 
-    // 2. The upright orientation, unambiguous.
+    // 2. The upright orientation, unambiguous (with half_turn, only the
+    //    perpendicular orientations count against it).
     std::vector<int> cand, orient;
     for (int i = 0; i < n; ++i) {
       const double* q = p.data() + 4 * static_cast<size_t>(i);
@@ -319,30 +334,65 @@ class CnnQuadClassifier : public QuadClassifier {
         if (q[o] > q[best]) best = o;
       double second = -1;
       for (int o = 0; o < 4; ++o)
-        if (o != best) second = std::max(second, q[o]);
+        if (o != best && !(o_.half_turn && o == (best + 2) % 4)) second = std::max(second, q[o]);
       if (q[best] >= o_.min_upright && second < o_.max_other) {
         cand.push_back(i);
         orient.push_back(best);
       }
     }
 
-    // 3.-4. RecogNet on the accepted upright images.
+    // 3. RecogNet reads o* (and, with half_turn, o* + 2).
+    std::vector<const uint8_t*> reads;
+    for (size_t j = 0; j < cand.size(); ++j) reads.push_back(image(cand[j], orient[j]));
+    if (o_.half_turn)
+      for (size_t j = 0; j < cand.size(); ++j) reads.push_back(image(cand[j], (orient[j] + 2) % 4));
+    const std::vector<Read> r = ReadCodes(reads);
+
+    // 4. The surer read (o* on ties), the other one unsure; confident enough.
     std::vector<QuadResult> out;
+    for (size_t j = 0; j < cand.size(); ++j) {
+      const int i = cand[j];
+      int o = orient[j];
+      Read best = r[j];
+      if (o_.half_turn) {
+        const Read& turned = r[cand.size() + j];
+        double flipped = turned.confidence;
+        if (turned.confidence > best.confidence) {
+          flipped = best.confidence;
+          best = turned;
+          o = (o + 2) % 4;
+        }
+        if (!(flipped < o_.max_flipped)) continue;
+      }
+      if (!(best.confidence >= o_.min_code_confidence)) continue;
+      out.push_back({i, o, best.code, p[4 * static_cast<size_t>(i) + orient[j]] * best.confidence});
+    }
+    return out;
+  }
+
+ private:
+  struct Read {
+    std::string code;
+    double confidence = 0;  // the weaker head's softmax probability
+  };
+
+  // RecogNet on `images` in chunks of `batch`: per image the two argmax
+  // characters (first index on ties) and the weaker head's probability.
+  std::vector<Read> ReadCodes(const std::vector<const uint8_t*>& images) {
+    std::vector<Read> out;
+    out.reserve(images.size());
     const int64_t n_chars = static_cast<int64_t>(alphabet_.size());
-    std::vector<const uint8_t*> upright;
-    for (size_t j = 0; j < cand.size(); ++j) upright.push_back(image(cand[j], orient[j]));
     std::vector<double> prob(n_chars);
-    for (size_t j0 = 0; j0 < upright.size(); j0 += o_.batch) {
-      const size_t m = std::min<size_t>(o_.batch, upright.size() - j0);
-      const torch::Tensor logits = Forward(recognet_, Input(upright.data() + j0, m)).contiguous();
+    for (size_t j0 = 0; j0 < images.size(); j0 += o_.batch) {
+      const size_t m = std::min<size_t>(o_.batch, images.size() - j0);
+      const torch::Tensor logits = Forward(recognet_, Input(images.data() + j0, m)).contiguous();
       if (logits.sizes() != torch::IntArrayRef({static_cast<int64_t>(m), 2, n_chars})) {
         throw Error(recognet_.where + ": output is " + Shape(logits) + ", expected [N, 2, " +
                     std::to_string(n_chars) + "]");
       }
       const float* l = logits.data_ptr<float>();
       for (size_t j = 0; j < m; ++j) {
-        std::string code;
-        double conf = 1;
+        Read rd{"", 1.0};
         for (int h = 0; h < 2; ++h) {
           const float* lh = l + (2 * j + h) * n_chars;
           const double top = *std::max_element(lh, lh + n_chars);
@@ -353,18 +403,15 @@ class CnnQuadClassifier : public QuadClassifier {
             prob[a] /= sum;
             if (prob[a] > prob[c]) c = a;
           }
-          code += alphabet_[c];
-          conf = std::min(conf, prob[c]);
+          rd.code += alphabet_[c];
+          rd.confidence = std::min(rd.confidence, prob[c]);
         }
-        if (!(conf >= o_.min_code_confidence)) continue;
-        const int i = cand[j0 + j], o = orient[j0 + j];
-        out.push_back({i, o, code, p[4 * static_cast<size_t>(i) + o] * conf});
+        out.push_back(std::move(rd));
       }
     }
     return out;
   }
 
- private:
   // Network input [m, 1, S, S]: float32(byte) / 255 (a float division, as
   // numpy's in the Python reference, so both feed the same floats).
   torch::Tensor Input(const uint8_t* const* images, size_t m) const {

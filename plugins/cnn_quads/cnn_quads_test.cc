@@ -137,6 +137,11 @@ class CnnQuads : public ::testing::Test {
                                        const fs::path& recognet = {}) const {
     OptionValues o = {{"rejector_model", (rejector.empty() ? rejector_ : rejector).string()},
                       {"recognet_model", (recognet.empty() ? recognet_ : recognet).string()}};
+    // The designed batches below test steps 1-4 without the half-turn read
+    // (tests/python/test_cnn_quads.py compares both settings with Python).
+    if (std::none_of(extra.begin(), extra.end(), [](const auto& kv) { return kv.first == "half_turn"; })) {
+      o.push_back({"half_turn", "false"});
+    }
     o.insert(o.end(), extra.begin(), extra.end());
     return registry_.CreateQuadClassifier("cnn", o);
   }
@@ -157,6 +162,8 @@ TEST_F(CnnQuads, OptionsAreValidatedWithTheirName) {
   EXPECT_TRUE(Contains(ErrorMaking({{"min_uprite", "0.5"}}), "option 'min_uprite': unknown option"));
   EXPECT_TRUE(Contains(ErrorMaking({{"min_upright", "1.5"}}), "'min_upright': must be in [0, 1]"));
   EXPECT_TRUE(Contains(ErrorMaking({{"max_other", "0"}}), "'max_other': must be in (0, 1]"));
+  EXPECT_TRUE(Contains(ErrorMaking({{"max_flipped", "1.5"}}), "'max_flipped': must be in (0, 1]"));
+  EXPECT_TRUE(Contains(ErrorMaking({{"half_turn", "maybe"}}), "half_turn"));
   EXPECT_TRUE(Contains(ErrorMaking({{"min_code_confidence", "-0.1"}}), "'min_code_confidence'"));
   EXPECT_TRUE(Contains(ErrorMaking({{"batch", "0"}}), "'batch': must be in [1, 65536]"));
   EXPECT_TRUE(Contains(ErrorMaking({{"threads", "-1"}}), "'threads': must be >= 0"));

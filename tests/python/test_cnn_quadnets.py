@@ -159,7 +159,141 @@ def test_classify_rule():
     # the upright image is np.rot90 of orientation 0: its (0, 0) pixel may move; all four corners hold i
     for i in range(n):
         pix[i, :, 0, -1] = pix[i, :, -1, 0] = pix[i, :, -1, -1] = i
-    out = quadnets.classify(pix, _Fixed(rej), _Fixed(rec.tolist()))
+    v1 = quadnets.ClassifyOptions(half_turn=False)
+    out = quadnets.classify(pix, _Fixed(rej), _Fixed(rec.tolist()), v1)
     assert [(c, o, code) for c, o, code, _ in out] == [(0, 2, "4B"), (4, 3, "4B")]
     assert abs(out[0][3] - 1 / (1 + np.exp(-5)) * (np.exp(10) / (np.exp(10) + 24 * np.exp(-10)))) < 1e-9
-    assert quadnets.classify(pix[:0], _Fixed(rej), _Fixed(rec.tolist())) == []
+    assert quadnets.classify(pix[:0], _Fixed(rej), _Fixed(rec.tolist()), v1) == []
+
+
+def test_classify_rule_half_turn():
+    """RecogNet decides between o* and o* + 2; a confident read both ways is rejected."""
+    n = 4
+    pix = np.zeros((n, 4, 104, 104), np.uint8)
+    for i in range(n):  # corner values TL, TR, BR, BL = i + 64 k: after rot90 by o, pixel (0, 0) = i + 64 o
+        pix[i, 0, 0, 0], pix[i, 0, 0, -1], pix[i, 0, -1, -1], pix[i, 0, -1, 0] = i, 64 + i, 128 + i, 192 + i
+    rej = np.full((256, 4), -9.0)
+    rej[0, 0] = rej[1, 0] = rej[2, 1] = 5  # rejector: 0 upright at 0, 1 at 0, 2 at 1
+    rej[3, 0], rej[3, 2] = 5, 4  # 3: upright at 0 and (nearly as sure) at 2
+    rec = np.zeros((256, 2, 25))  # unsure everywhere ...
+    sure = {0: "4B", 64 * 2 + 1: "7C", 64 * 1 + 2: "AA", 64 * 3 + 2: "MT", 3: "12"}  # ... but these rows
+    for row, code in sure.items():
+        for h in range(2):
+            rec[row, h, quadnets.ALPHABET.index(code[h])] = 20.0
+    out = quadnets.classify(pix, _Fixed(rej.tolist()), _Fixed(rec.tolist()))
+    # 0 as the rejector says; 1 turned by RecogNet; 2 confident both ways: rejected; 3 read despite the
+    # rejector's half-turn doubt (that would reject it without half_turn)
+    assert [(c, o, code) for c, o, code, _ in out] == [(0, 0, "4B"), (1, 2, "7C"), (3, 0, "12")]
+    v1 = quadnets.classify(pix, _Fixed(rej.tolist()), _Fixed(rec.tolist()), quadnets.ClassifyOptions(half_turn=False))
+    assert [(c, o, code) for c, o, code, _ in v1] == [(0, 0, "4B"), (2, 1, "AA")]
+
+
+# ----------------------------------------------------------------------------- the shipped models
+
+
+def _shipped():
+    if not os.path.isfile(os.path.join(SHIPPED, "rejector.pt")):
+        pytest.skip("no shipped quad classifier models")
+    import suitcap
+
+    core = suitcap.core()
+    try:
+        pipe = core.Pipeline(os.path.join(ROOT, "configs", "cnn.yaml"), [], list(suitcap.plugin_dirs()))
+    except RuntimeError as e:  # built without torch
+        pytest.skip(f"the cnn plugins are not built: {e}")
+    return core, pipe
+
+
+@pytest.fixture(scope="module")
+def heldout_capture(tmp_path_factory):
+    """A tiny studio scene no model was trained on: new actor, yoga, held-out glyph styles."""
+    from suitcap.studio.studio import generate
+
+    out = tmp_path_factory.mktemp("quads-heldout") / "heldout"
+    generate(out, "tiny", 4243, {"motion": "yoga", "styles": "heldout", "keep_cameras": 4}, progress=False)
+    return out
+
+
+def _images(cap):
+    import cv2
+
+    c = json.loads((cap / "capture.json").read_text())
+    for cam in c["cameras"]:
+        for f in c["frames"]:
+            grey = cv2.imread(str(cap / "images" / cam / f"{f:06d}.png"), cv2.IMREAD_GRAYSCALE)
+            truth = json.loads((cap / "truth" / "images" / cam / f"{f:06d}.json").read_text())
+            yield cam, f, grey, truth
+
+
+def test_shipped_models_cpp_equals_python(heldout_capture):
+    """The plugin on real candidates equals quadnets.classify with the shipped files (1e-4)."""
+    core, pipe = _shipped()
+    rej = quadnets.load(os.path.join(SHIPPED, "rejector.pt"), quadnets.REJECTOR_FORMAT)
+    rec = quadnets.load(os.path.join(SHIPPED, "recognet.pt"), quadnets.RECOGNET_FORMAT)
+    n = 0
+    for _, _, grey, _ in _images(heldout_capture):
+        corners = pipe.detect_corners(grey)
+        _, pixels, _ = core.candidate_quads(grey, [c[:2] for c in corners])
+        got = pipe.classify_quads(pixels)
+        want = quadnets.classify(pixels, rej, rec)
+        assert [g[:3] for g in got] == [w[:3] for w in want]
+        assert all(abs(g[3] - w[3]) < 1e-4 for g, w in zip(got, want, strict=True))
+        n += len(got)
+    assert n > 50
+
+
+# Bounds measured on this scene with the shipped models (docs/cnn.md, "Measured"); not loosened later.
+HELDOUT_MIN_LABELED_FRACTION = 0.40
+HELDOUT_MAX_WRONG_LABELS = 0
+
+
+def test_shipped_models_label_a_heldout_scene(heldout_capture):
+    """The whole 2D stage (cnn corners, candidates, RejectorNet, RecogNet, labels) on unseen styles,
+    actor and motion: no wrong label, and the labeled fraction of visible corners is at least the
+    measured bound."""
+    from suitcap.eval import eval_image
+
+    core, pipe = _shipped()
+    suit = core.Suit.from_file(str(heldout_capture / "suit.json"))
+    vis = labeled = wrong = 0
+    for _, _, grey, truth in _images(heldout_capture):
+        r = pipe.process_image(grey, suit)
+        run = {"corners": [[float(x), float(y)] for x, y, _ in r["corners"]]}
+        run["labels"] = [[int(ci), int(cid)] for ci, cid in r["labels"]]
+        m = eval_image(truth, run)
+        vis += m["visible"]
+        labeled += m["labeled_ids"]
+        wrong += m["labels_wrong"]
+    assert wrong <= HELDOUT_MAX_WRONG_LABELS
+    assert labeled / vis >= HELDOUT_MIN_LABELED_FRACTION, (labeled, vis)
+
+
+def test_annotated_images_give_the_same_quad_samples(train_capture, tmp_path):
+    """The human-annotation path (suitcap.annotation files) feeds quaddata like the studio truth does."""
+    from suitcap.cnn import annotations
+
+    files = annotations.export_studio(train_capture, tmp_path / "ann")
+    assert len(files) == 2
+    from_ann = quaddata.generate(None, tmp_path / "q", progress=False, annotations={"train": [str(tmp_path / "ann")]})
+    z = np.load(tmp_path / "q" / "quads-train.npz")
+    assert len(json.loads(str(z["meta"]))["annotations"]) == 2
+    cnt = from_ann["train"]
+    assert cnt["positive"] > 20 and cnt["negative"] > 0
+    # the same images through the studio path: the same candidates, the same labels
+    import cv2
+    import suitcap
+
+    pipe = suitcap.core().Pipeline(os.path.join(ROOT, "configs", "cnn.yaml"), [], list(suitcap.plugin_dirs()))
+    want = {"candidates": 0, "positive": 0, "negative": 0, "ignored": 0}
+    cap = json.loads((train_capture / "capture.json").read_text())
+    for cam in cap["cameras"]:
+        grey = cv2.imread(str(train_capture / "images" / cam / "000000.png"), cv2.IMREAD_GRAYSCALE)
+        truth = json.loads((train_capture / "truth" / "images" / cam / "000000.json").read_text())
+        corners = np.array(pipe.detect_corners(grey), np.float64).reshape(-1, 3)
+        n = quaddata.image_samples(grey, truth, corners, np.random.default_rng(0), quaddata._Sink(), cam)
+        for k in want:
+            want[k] += n[k]
+    # an annotation lists only the clean (visible) code squares: a candidate on an ambiguous square is a
+    # negative there, 'ignored' in the studio truth
+    assert cnt["candidates"] == want["candidates"] and cnt["positive"] == want["positive"]
+    assert cnt["negative"] + cnt["ignored"] == want["negative"] + want["ignored"]

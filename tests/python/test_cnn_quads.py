@@ -104,7 +104,16 @@ def designed_batch(designs, rng):
 # ----------------------------------------------------------------------------- the rule, written out again
 
 
-def reference(pixels, rejector, recognet, min_upright=0.5, max_other=0.5, min_code_confidence=0.9):
+def reference(
+    pixels,
+    rejector,
+    recognet,
+    min_upright=0.5,
+    max_other=0.5,
+    min_code_confidence=0.9,
+    half_turn=False,
+    max_flipped=0.5,
+):
     """Steps 1-4 in numpy (the networks in torch); either RejectorNet signature ([N, 4] or [N] logits)."""
     n = len(pixels)
     if n == 0:
@@ -118,22 +127,38 @@ def reference(pixels, rejector, recognet, min_upright=0.5, max_other=0.5, min_co
     accepted = []
     for i in range(n):
         best = int(np.argmax(p[i]))  # first index on ties
-        second = max(p[i, o] for o in range(4) if o != best)
+        second = max(p[i, o] for o in range(4) if o != best and not (half_turn and o == (best + 2) % 4))
         if p[i, best] >= min_upright and second < max_other:
             accepted.append((i, best))
     if not accepted:
         return []
-    with torch.inference_mode():
-        up = torch.stack([x[i, o] for i, o in accepted])[:, None]
-        logits = recognet(up).numpy().astype(np.float64)
-    e = np.exp(logits - logits.max(axis=2, keepdims=True))
-    prob = e / e.sum(axis=2, keepdims=True)
+
+    def read(orients):
+        with torch.inference_mode():
+            up = torch.stack([x[i, o] for i, o in orients])[:, None]
+            logits = recognet(up).numpy().astype(np.float64)
+        e = np.exp(logits - logits.max(axis=2, keepdims=True))
+        prob = e / e.sum(axis=2, keepdims=True)
+        out = []
+        for k in range(len(orients)):
+            c = prob[k].argmax(axis=1)
+            out.append((ALPHABET[c[0]] + ALPHABET[c[1]], min(prob[k, 0, c[0]], prob[k, 1, c[1]])))
+        return out
+
+    reads = read(accepted)
+    turned = read([(i, (o + 2) % 4) for i, o in accepted]) if half_turn else None
     results = []
     for k, (i, o) in enumerate(accepted):
-        c = prob[k].argmax(axis=1)
-        conf = min(prob[k, 0, c[0]], prob[k, 1, c[1]])
+        code, conf = reads[k]
+        o_out = o
+        if half_turn:
+            flipped = turned[k][1]
+            if turned[k][1] > conf:
+                flipped, (code, conf), o_out = conf, turned[k], (o + 2) % 4
+            if not flipped < max_flipped:
+                continue
         if conf >= min_code_confidence:
-            results.append((i, o, ALPHABET[c[0]] + ALPHABET[c[1]], float(p[i, o] * conf)))
+            results.append((i, o_out, code, float(p[i, o] * conf)))
     return results
 
 
@@ -177,7 +202,7 @@ def pipeline(core, rejector, recognet, **options):
         "quad_classifier.plugin=cnn",
         f"quad_classifier.rejector_model={rejector}",
         f"quad_classifier.recognet_model={recognet}",
-    ] + [f"quad_classifier.{k}={v}" for k, v in options.items()]
+    ] + [f"quad_classifier.{k}={str(v).lower()}" for k, v in ({"half_turn": False} | options).items()]
     return core.Pipeline(CONFIG, over, _plugin_dirs()[:1] + list(suitcap.plugin_dirs()))
 
 
@@ -204,7 +229,7 @@ def test_designed_decisions(core, models, rejector):
     assert_same(got, ref)
     assert all(0.99 < r[3] <= 1.0 for r in got)
     if quadnets is not None and rejector == "rejector4.pt":
-        assert_same(got, quadnets.classify(px, rej, rec))
+        assert_same(got, quadnets.classify(px, rej, rec, quadnets.ClassifyOptions(half_turn=False)))
 
 
 def test_thresholds_match_the_reference(core, models):
@@ -255,12 +280,18 @@ def test_real_architectures_random_weights_match_quadnets(core, tmp_path):
     blocks = rng.integers(0, 256, (40, 13, 13)).repeat(8, axis=1).repeat(8, axis=2)
     r0 = np.clip(blocks + rng.normal(0, 10, blocks.shape), 0, 255).astype(np.uint8)
     px = np.stack([np.stack([np.rot90(r, o) for o in range(4)]) for r in r0])
-    opts = {"min_upright": 0.0, "max_other": 1.0, "min_code_confidence": 0.0}
-    got = pipeline(core, tmp_path / "rej.pt", tmp_path / "rec.pt", batch=16, **opts).classify_quads(px)
-    want = quadnets.classify(px, rej, rec, quadnets.ClassifyOptions(0.0, 1.0, 0.0, 16))
-    assert len(got) == len(want) == 40
-    assert_same(got, want)
-    assert_same(got, reference(px, rej, rec, **opts))
+    for half_turn in (False, True):
+        opts = {"min_upright": 0.0, "max_other": 1.0, "min_code_confidence": 0.0, "half_turn": half_turn}
+        opts |= {"max_flipped": 1.0}
+        got = pipeline(core, tmp_path / "rej.pt", tmp_path / "rec.pt", batch=16, **opts).classify_quads(px)
+        want = quadnets.classify(px, rej, rec, quadnets.ClassifyOptions(batch=16, **opts))
+        assert len(got) == len(want) == 40
+        assert_same(got, want)
+        assert_same(got, reference(px, rej, rec, **opts))
+        if half_turn:  # random weights: some reads are surer half-turned
+            assert any(
+                g[1] != w[1] for g, w in zip(got, reference(px, rej, rec, **(opts | {"half_turn": False})), strict=True)
+            )
     # Not a constant network: codes and confidences vary (orientations do not at random weights; the designed
     # models above cover them).
     assert len({r[2] for r in got}) > 3 and np.ptp([r[3] for r in got]) > 0.1

@@ -143,19 +143,23 @@ def image_samples(grey8, truth: dict, corners: np.ndarray, rng: np.random.Genera
     return counts
 
 
-def generate(data_root: Path, out: Path, progress: bool = True) -> dict:
-    """quads-<split>.npz for every split of a ``suitcap.cnn.data`` dataset folder."""
+def generate(data_root: Path | None, out: Path, progress: bool = True, annotations: dict | None = None) -> dict:
+    """quads-<split>.npz for every split of a ``suitcap.cnn.data`` dataset folder, plus the
+    human-annotated images of ``annotations`` ({split: [annotation files or folders]},
+    docs/annotation-format.md) in their splits."""
     import suitcap
     from suitcap import _core
 
     root = Path(__file__).resolve().parents[3]
     cfg = root / "configs" / "cnn.yaml"
     pipe = _core.Pipeline(str(cfg), ["corner_detector.threads=2"], list(suitcap.plugin_dirs()))
-    caps = cdata.find_captures([data_root])
+    caps = cdata.find_captures([data_root]) if data_root is not None else []
     by_split: dict[str, list[Path]] = {}
     for c in caps:
         by_split.setdefault(cdata.capture_split(c), []).append(c)
     cdata.check_splits(by_split)
+    for split in annotations or {}:
+        by_split.setdefault(split, [])
     summary = {}
     t0 = time.time()
     n_img_total = sum(cdata.capture_info(c)["images"] for c in caps)
@@ -178,7 +182,7 @@ def generate(data_root: Path, out: Path, progress: bool = True) -> dict:
                     for k, v in n.items():
                         tot[k] = tot.get(k, 0) + v
                     done += 1
-            if progress:
+            if progress and done:
                 el = time.time() - t0
                 print(
                     f"[cnn.quaddata] {done}/{n_img_total} images, {el:.0f} s, "
@@ -186,7 +190,22 @@ def generate(data_root: Path, out: Path, progress: bool = True) -> dict:
                     f"({cap.name}: {tot})",
                     file=sys.stderr,
                 )
+        ann_files = []
+        if annotations and annotations.get(split):
+            from . import annotations as ann
+
+            for f in ann.annotation_files(annotations[split]):
+                a = ann.read(f)
+                grey8 = cv2.imread(str(a.image_path), cv2.IMREAD_GRAYSCALE)
+                if grey8 is None:
+                    raise ValueError(f"{a.image_path}: cannot read the image (annotation {f})")
+                corners = np.array(pipe.detect_corners(grey8), np.float64).reshape(-1, 3)
+                n = image_samples(grey8, ann.to_truth(a), corners, rng, sink, f"annotation:{f}")
+                for k, v in n.items():
+                    tot[k] = tot.get(k, 0) + v
+                ann_files.append(str(f))
         meta = {"split": split, "captures": [cdata.capture_info(c) for c in split_caps], "counts": tot}
+        meta["annotations"] = ann_files
         sink.save(Path(out) / f"quads-{split}.npz", meta)
         summary[split] = tot
     return summary
@@ -260,7 +279,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m suitcap.cnn.quaddata", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     g = sub.add_parser("generate", help="candidate-quad samples of every split of a cnn.data dataset")
-    g.add_argument("--data", required=True, help="folder of train-/val-/test- captures (python -m suitcap.cnn.data)")
+    g.add_argument("--data", help="folder of train-/val-/test- captures (python -m suitcap.cnn.data)")
+    g.add_argument(
+        "--annotations",
+        action="append",
+        default=[],
+        metavar="SPLIT=PATH",
+        help="human-annotated images (suitcap.annotation files or folders) for split train/val/test; repeatable",
+    )
     g.add_argument("--out", required=True, help="folder receiving quads-<split>.npz")
     s = sub.add_parser("synthetic", help="synthetic upright code squares in the training glyph styles")
     s.add_argument("--n", type=int, default=40000)
@@ -268,7 +294,12 @@ def main(argv=None) -> int:
     s.add_argument("--out", required=True, help="npz file")
     a = ap.parse_args(argv)
     if a.cmd == "generate":
-        print(json.dumps(generate(Path(a.data), Path(a.out)), indent=1))
+        from .train_cornerdet import parse_annotation_args
+
+        if a.data is None and not a.annotations:
+            ap.error("generate: give --data and/or --annotations")
+        ann = parse_annotation_args(a.annotations)
+        print(json.dumps(generate(Path(a.data) if a.data else None, Path(a.out), annotations=ann), indent=1))
     else:
         pix, codes = synthetic_codes(a.n, a.seed)
         out = Path(a.out)

@@ -89,7 +89,7 @@ class RecogNet(nn.Module):
     gets a low code confidence and is rejected instead of mislabeling four corners.
     """
 
-    def __init__(self, channels=(16, 32, 64), hidden=192, dropout=0.3, n_classes=25):
+    def __init__(self, channels=(24, 48, 64), hidden=192, dropout=0.2, n_classes=25):
         super().__init__()
         c1, c2, c3 = channels
         self.channels, self.hidden, self.n_classes = tuple(channels), hidden, n_classes
@@ -162,8 +162,12 @@ def load(path, fmt: str, sha256: str = ""):
 @dataclass
 class ClassifyOptions:
     min_upright: float = 0.5  # rejector probability of the best orientation
-    max_other: float = 0.5  # ... and of every other orientation below this
+    max_other: float = 0.5  # ... and of the other orientations (the perpendicular ones with half_turn) below this
     min_code_confidence: float = 0.9  # the weaker head's softmax probability
+    # RecogNet decides between the rejector's orientation and its half turn (the rejector's
+    # likeliest mistake): it reads both, keeps the surer read, and the other read must be unsure.
+    half_turn: bool = True
+    max_flipped: float = 0.5  # RecogNet confidence of the other half turn must stay below this
     batch: int = 512
 
 
@@ -176,8 +180,25 @@ def _run(model, x: np.ndarray, batch: int) -> np.ndarray:
     return np.concatenate(outs) if outs else np.zeros((0,), np.float32)
 
 
+def _read(recognet, images: np.ndarray, batch: int):
+    """(characters (n, 2), confidence (n,) = the weaker head's softmax probability)."""
+    logits = _run(recognet, images, batch).astype(np.float64)
+    e = np.exp(logits - logits.max(axis=2, keepdims=True))
+    prob = e / e.sum(axis=2, keepdims=True)
+    return prob.argmax(axis=2), prob.max(axis=2).min(axis=1)
+
+
 def classify(pixels: np.ndarray, rejector, recognet, options: ClassifyOptions | None = None):
     """The `cnn` quad classifier plugin's rule on (N, 4, S, S) uint8 candidates (orientation 0 is read).
+
+    1. RejectorNet on orientation 0 -> p[i, o] = sigmoid(logit o); o* = argmax (first on ties).
+    2. Read on iff p[o*] >= min_upright and every other orientation's p < max_other — with
+       half_turn, only the two perpendicular ones (o* ± 1) count: the half turn o* + 2 is
+       RecogNet's to decide.
+    3. RecogNet reads orientation o* (and, with half_turn, o* + 2 as well): characters = argmax per
+       head, confidence = the weaker head's probability. With half_turn the surer of the two reads
+       wins (o* on ties) and the other must have confidence < max_flipped.
+    4. Kept iff the confidence >= min_code_confidence; result confidence = p[o*] * confidence.
 
     Returns [(candidate, orientation, code, confidence)] in candidate order, as the plugin does.
     """
@@ -188,18 +209,27 @@ def classify(pixels: np.ndarray, rejector, recognet, options: ClassifyOptions | 
     p = 1.0 / (1.0 + np.exp(-_run(rejector, pixels[:, 0], o.batch).astype(np.float64)))
     best = np.argmax(p, axis=1)
     pb = p[np.arange(len(p)), best]
-    other = np.where(np.eye(4, dtype=bool)[best], -1.0, p).max(axis=1)
+    excluded = np.eye(4, dtype=bool)[best]
+    if o.half_turn:
+        excluded |= np.eye(4, dtype=bool)[(best + 2) % 4]
+    other = np.where(excluded, -1.0, p).max(axis=1)
     ok = np.flatnonzero((pb >= o.min_upright) & (other < o.max_other))
     if len(ok) == 0:
         return []
-    up = np.stack([np.rot90(pixels[i, 0], best[i]) for i in ok])
-    logits = _run(recognet, up, o.batch).astype(np.float64)
-    e = np.exp(logits - logits.max(axis=2, keepdims=True))
-    prob = e / e.sum(axis=2, keepdims=True)
-    ch = prob.argmax(axis=2)
-    conf = prob.max(axis=2).min(axis=1)
-    out = []
-    for k, i in enumerate(ok):
-        if conf[k] >= o.min_code_confidence:
-            out.append((int(i), int(best[i]), ALPHABET[ch[k, 0]] + ALPHABET[ch[k, 1]], float(pb[i] * conf[k])))
-    return out
+    ch, conf = _read(recognet, np.stack([np.rot90(pixels[i, 0], best[i]) for i in ok]), o.batch)
+    orient = best[ok].copy()
+    if o.half_turn:
+        ch2, conf2 = _read(recognet, np.stack([np.rot90(pixels[i, 0], best[i] + 2) for i in ok]), o.batch)
+        flip = conf2 > conf
+        flipped_conf = np.where(flip, conf, conf2)
+        ch = np.where(flip[:, None], ch2, ch)
+        conf = np.where(flip, conf2, conf)
+        orient = np.where(flip, (orient + 2) % 4, orient)
+        keep = (conf >= o.min_code_confidence) & (flipped_conf < o.max_flipped)
+    else:
+        keep = conf >= o.min_code_confidence
+    return [
+        (int(i), int(orient[k]), ALPHABET[ch[k, 0]] + ALPHABET[ch[k, 1]], float(pb[i] * conf[k]))
+        for k, i in enumerate(ok)
+        if keep[k]
+    ]

@@ -180,6 +180,17 @@ def model_card(info: dict) -> str:
     return "\n".join(lines)
 
 
+def parse_annotation_args(values) -> dict[str, list[str]]:
+    """--annotations SPLIT=PATH values -> {split: [paths]}."""
+    out: dict[str, list[str]] = {}
+    for v in values:
+        split, sep, path = v.partition("=")
+        if not sep or split not in ("train", "val", "test") or not path:
+            raise SystemExit(f"--annotations {v!r}: expected SPLIT=PATH with SPLIT train, val or test")
+        out.setdefault(split, []).append(path)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m suitcap.cnn.train_cornerdet", description=__doc__.split("\n")[0])
     ap.add_argument("--data", nargs="+", required=True, help="capture folders or folders of train-/val-/test- captures")
@@ -195,6 +206,14 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", action="store_true", help="continue from WORK/last.pt")
     ap.add_argument("--channels", type=int, nargs=4, default=[12, 16, 32, 32])
     ap.add_argument("--init", help="start from this checkpoint's weights (fine-tuning: new optimizer, schedule)")
+    ap.add_argument(
+        "--annotations",
+        action="append",
+        default=[],
+        metavar="SPLIT=PATH",
+        help="also human-annotated images (docs/annotation-format.md: a suitcap.annotation file or a folder of "
+        "them) in split train, val or test; repeatable",
+    )
     a = ap.parse_args(argv)
 
     torch.set_num_threads(a.threads)
@@ -209,6 +228,10 @@ def main(argv=None) -> int:
     data.check_splits(by_split)
     t0 = time.time()
     samples = {s: [x for c in v for x in data.load_capture(c)] for s, v in by_split.items()}
+    for split, paths in parse_annotation_args(a.annotations).items():
+        from .annotations import load_annotated_images
+
+        samples[split] += load_annotated_images(paths)
     print(
         "[cornerdet] images: "
         + ", ".join(f"{s} {len(v)}" for s, v in samples.items())

@@ -40,7 +40,7 @@ NETS = ("rejector", "recognet")
 
 def load_split(quads: Path, split: str) -> dict:
     z = np.load(Path(quads) / f"quads-{split}.npz")
-    return {k: z[k] for k in ("pixels", "label", "code")} | {"meta": json.loads(str(z["meta"]))}
+    return {k: z[k] for k in ("pixels", "label", "code", "source")} | {"meta": json.loads(str(z["meta"]))}
 
 
 # ----------------------------------------------------------------------------- augmentation
@@ -90,11 +90,19 @@ def _homography_jitter(rng, img: np.ndarray, frac: float) -> np.ndarray:
     return cv2.warpPerspective(img, h, (qn.SIZE, qn.SIZE), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
 
 
-def rejector_batch(rng, d: dict, idx: np.ndarray, augment: bool):
+SYNTHETIC_FRACTION = 0.3  # RejectorNet samples drawn from the synthetic squares (positives) when given
+
+
+def rejector_batch(rng, d: dict, idx: np.ndarray, augment: bool, synthetic=None):
+    """Images and 4-way upright targets; with synthetic given, SYNTHETIC_FRACTION of the samples are
+    synthetic upright squares (many more glyph shapes for the orientation decision)."""
     x = np.empty((len(idx), 1, qn.SIZE, qn.SIZE), np.float32)
     y = np.zeros((len(idx), 4), np.float32)
     for n, i in enumerate(idx):
-        img, lab = d["pixels"][i], int(d["label"][i])
+        if synthetic is not None and rng.random() < SYNTHETIC_FRACTION:
+            img, lab = synthetic[rng.integers(len(synthetic))], 0
+        else:
+            img, lab = d["pixels"][i], int(d["label"][i])
         k = int(rng.integers(4)) if augment else 0
         img = np.rot90(img, k)
         if augment:
@@ -129,10 +137,10 @@ def recognet_batch(rng, pix: np.ndarray, codes: np.ndarray, idx: np.ndarray, aug
         if augment:
             img = np.ascontiguousarray(img)
             if rng.random() < 0.8:
-                img = _homography_jitter(rng, img, rng.uniform(0.0, 0.05))
-            if rng.random() < 0.6:
-                img = _elastic(rng, img, rng.uniform(1.0, 5.0), pinned=False)
-            x[n, 0] = _photometric(rng, img, 1.0)
+                img = _homography_jitter(rng, img, rng.uniform(0.0, 0.03))
+            if rng.random() < 0.4:
+                img = _elastic(rng, img, rng.uniform(0.5, 3.0), pinned=False)
+            x[n, 0] = _photometric(rng, img, 0.5)
         else:
             x[n, 0] = img.astype(np.float32) / 255.0
     return torch.from_numpy(x), torch.from_numpy(y)
@@ -216,6 +224,34 @@ def recognet_metrics(model, pix: np.ndarray, codes: np.ndarray, min_conf=0.9) ->
     }
 
 
+def classifier_metrics(rejector, recognet, d: dict, options: qn.ClassifyOptions | None = None) -> dict:
+    """Both networks through the plugin's rule (quadnets.classify) on the run-time candidates of a
+    split (not the extra truth / displaced samples): per valid quad correct / wrong / rejected,
+    and invalid candidates accepted."""
+    cand = np.flatnonzero(~np.char.endswith(d["source"], ":truth") & ~np.char.endswith(d["source"], ":displaced"))
+    cand = cand[d["label"][cand] != -2]
+    pix = np.repeat(d["pixels"][cand][:, None], 4, axis=1)  # classify reads orientation 0 only
+    res = {i: (o, code) for i, o, code, _ in qn.classify(pix, rejector, recognet, options)}
+    lab = d["label"][cand]
+    codes = ["".join(qn.ALPHABET[c] for c in d["code"][k]) if d["code"][k][0] >= 0 else "" for k in cand]
+    out = {"valid": int((lab >= 0).sum()), "invalid": int((lab < 0).sum())}
+    out |= {"correct": 0, "wrong_code": 0, "wrong_orientation": 0, "rejected": 0, "false_accepts": 0}
+    for k in range(len(cand)):
+        r = res.get(k)
+        if lab[k] < 0:
+            out["false_accepts"] += r is not None
+        elif r is None:
+            out["rejected"] += 1
+        elif r[0] != lab[k]:
+            out["wrong_orientation"] += 1
+        elif r[1] != codes[k]:
+            out["wrong_code"] += 1
+        else:
+            out["correct"] += 1
+    out["accuracy"] = out["correct"] / max(out["valid"], 1)
+    return out
+
+
 # ----------------------------------------------------------------------------- training
 
 
@@ -242,6 +278,7 @@ def train(
     if net == "rejector":
         model = qn.RejectorNet()
         train_idx = np.flatnonzero(tr["label"] != -2)
+        syn_pix = np.load(synthetic)["pixels"] if synthetic is not None else None
     else:
         model = qn.RecogNet()
         pix, codes = upright(tr)
@@ -274,7 +311,7 @@ def train(
         model.train()
         idx = rng.choice(train_idx, batch)
         if net == "rejector":
-            x, y = rejector_batch(rng, tr, idx, augment)
+            x, y = rejector_batch(rng, tr, idx, augment, syn_pix)
             loss = bce(model(x.to(device)), y.to(device))
         else:
             x, y = recognet_batch(rng, pix, codes, idx, augment, negatives)
@@ -329,6 +366,9 @@ def train(
     }
     if net == "rejector":
         info["metrics"] = {"val": rejector_metrics(model, va)} | ({"test": rejector_metrics(model, te)} if te else {})
+        if syn_pix is not None:
+            info["data"]["synthetic"] = int(len(syn_pix))
+            info["data"]["synthetic_fraction"] = SYNTHETIC_FRACTION
         sha = qn.export_rejector(model, out / "rejector.pt")
     else:
         info["data"]["real_positives"] = int(n_real)

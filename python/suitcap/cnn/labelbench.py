@@ -1,0 +1,102 @@
+"""Wrong labels over many labeled corners: the issue's "zero wrong labels through the whole 2D
+pipeline over >= 100,000 labeled corners" on held-out studio captures.
+
+    python -m suitcap.cnn.labelbench --out DIR [--captures 16] [--config configs/cnn.yaml]
+
+Renders ``--captures`` tiny-preset studio captures (640×480 crops of 4000×2160 cameras, all 16
+ring cameras, ``--frames`` frames each) of new actors (seeds 5001, 5002, ...) in the held-out
+glyph styles, cycling through the motions, runs the whole pipeline (``suitcap-run``'s code, the
+given config) on each and scores it with ``suitcap eval``. Resumable: a capture whose
+``eval.json`` exists is not redone. Prints per capture and in total: visible corners, labeled
+2D corners, wrong labels, the labeled fraction of visible corners, and the 3D points.
+Writes DIR/labelbench.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+MOTIONS = ("yoga", "calisthenics", "walk", "gymnastics", "roll")
+
+
+def run(out: Path, captures: int, frames: int, config: Path, seed0: int = 5001, progress=True) -> dict:
+    import suitcap
+    from suitcap import eval as ev
+    from suitcap.studio.studio import generate
+    from suitcap.synth.cameramodel import atomic_write_bytes
+
+    core = suitcap.core()
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    t0 = time.time()
+    for k in range(captures):
+        seed = seed0 + k
+        cap = out / f"cap-{seed}"
+        res = cap / "eval.json"
+        if not res.is_file():
+            params = {"keep_cameras": 16, "frames": frames, "motion": MOTIONS[k % len(MOTIONS)], "styles": "heldout"}
+            generate(cap / "capture", "tiny", seed, params, force=True, progress=False)
+            core.run_capture(
+                str(config), str(cap / "capture" / "rig"), str(cap / "capture" / "suit.json"),
+                str(cap / "capture" / "images"), str(cap / "run"), [], list(suitcap.plugin_dirs()),
+                False, True, True,
+            )  # fmt: skip
+            r = ev.evaluate(cap / "capture", cap / "run", c3d=None)
+            atomic_write_bytes(
+                res, json.dumps({"labels": r["labels"], "points3d": r["points3d"], "seed": seed}).encode()
+            )
+        r = json.loads(res.read_text())
+        lab, p3 = r["labels"], r["points3d"]
+        row = {
+            "seed": seed,
+            "visible": lab["visible"],
+            "labels": lab["labels"],
+            "wrong": lab["wrong"],
+            "labeled_fraction": lab["labeled_fraction"],
+            "points": p3["points"],
+            "points_wrong": p3["wrong"],
+            "wrong_list": lab["wrong_list"][:20],
+        }
+        rows.append(row)
+        if progress:
+            el = time.time() - t0
+            print(
+                f"[labelbench] {k + 1}/{captures} seed {seed}: {row['labels']} labels, {row['wrong']} wrong, "
+                f"labeled {row['labeled_fraction']:.3f}; {el:.0f} s, ETA {el / (k + 1) * (captures - k - 1):.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
+    tot = {
+        key: sum(r[key] for r in rows)
+        for key in ("visible", "labels", "labeled_ids", "wrong", "points", "points_wrong")
+    }
+    tot["labeled_fraction_mean"] = sum(r["labeled_fraction"] for r in rows) / max(len(rows), 1)
+    summary = {"config": str(config), "frames": frames, "captures": rows, "total": tot}
+    atomic_write_bytes(out / "labelbench.json", json.dumps(summary, indent=1).encode())
+    return summary
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m suitcap.cnn.labelbench", description=__doc__.split("\n")[0])
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--captures", type=int, default=16)
+    ap.add_argument("--frames", type=int, default=4)
+    ap.add_argument("--config", type=Path, default=Path(__file__).resolve().parents[3] / "configs" / "cnn.yaml")
+    ap.add_argument("--seed", type=int, default=5001, help="first actor seed")
+    a = ap.parse_args(argv)
+    s = run(a.out, a.captures, a.frames, a.config, a.seed)
+    t = s["total"]
+    print(
+        f"{len(s['captures'])} captures: {t['labels']} labeled 2D corners, {t['wrong']} wrong labels, "
+        f"labeled fraction of visible corners {t['labeled_ids'] / max(t['visible'], 1):.4f} (per capture mean "
+        f"{t['labeled_fraction_mean']:.4f}); 3D points {t['points']}, wrong {t['points_wrong']}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
