@@ -15,8 +15,8 @@ candidate_quads:
 quad_classifier:
   plugin: cnn
   # rejector_model / recognet_model: "" are the shipped models/quadnets/*.pt (lib/suitcap/models/).
-  rejector_sha256: 89a27551049ac25022319c231f15f4a57abb94414f4585efa07fed709513f010  # models/quadnets/rejector.json
-  recognet_sha256: 1975948e3191d6200fc07c351bfa39a73e0182c07885cfbd2478b75e5d084ce2  # models/quadnets/recognet.json
+  rejector_sha256: 58448b5d88751f1b27a509d867bb695914b790b0f133f7a3933548b4f032ac67  # models/quadnets/rejector.json
+  recognet_sha256: a15b447fc907aaa3f6a21ab9f17f92f180c5af94b87f8bbf3e34179a8a19eadc  # models/quadnets/recognet.json
   min_upright: 0.5
   max_other: 0.5
   half_turn: true

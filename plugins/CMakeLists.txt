@@ -43,6 +43,8 @@ suitcap_add_plugin(tesseract SOURCES tesseract/tesseract_classifier.cc LIBS PkgC
 suitcap_add_plugin(ransac SOURCES triangulate/triangulate.cc LIBS suitcap::geometry DEFINITIONS SUITCAP_TRIANGULATOR_RANSAC)
 suitcap_add_plugin(dlt SOURCES triangulate/triangulate.cc LIBS suitcap::geometry)
 suitcap_add_plugin(none SOURCES inpaint_none/inpaint_none.cc)
+suitcap_add_plugin(laplacian SOURCES inpaint_body/inpaint_body.cc LIBS suitcap::body DEFINITIONS SUITCAP_INPAINTER_LAPLACIAN)
+suitcap_add_plugin(lbs SOURCES inpaint_body/inpaint_body.cc LIBS suitcap::body)
 
 # CornerdetNet on libtorch (docs/cnn.md). The shipped model goes to
 # lib/suitcap/models/ next to the plugins, the plugin's default `model`.

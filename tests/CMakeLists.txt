@@ -28,7 +28,7 @@ function(suitcap_suite name)
   target_link_libraries(${name} PRIVATE suitcap_test_support GTest::gtest_main)
   # Plugins must be built (and their manifests written) before the suites run.
   add_dependencies(${name} suitcap_harris suitcap_shitomasi suitcap_tesseract suitcap_ransac suitcap_dlt
-                   suitcap_none suitcap_test_noentry suitcap_test_badabi suitcap_test_refuse suitcap_test_throws)
+                   suitcap_none suitcap_laplacian suitcap_lbs suitcap_test_noentry suitcap_test_badabi suitcap_test_refuse suitcap_test_throws)
   if(TARGET suitcap_cnn)
     add_dependencies(${name} suitcap_cnn)
   endif()

@@ -51,7 +51,7 @@ TEST(PluginLoader, ListsTheShippedPluginsFromManifests) {
   EXPECT_EQ(reg.Names(Stage::kQuadClassifier), (std::vector<std::string>{"tesseract"}));
 #endif
   EXPECT_EQ(reg.Names(Stage::kTriangulator), (std::vector<std::string>{"dlt", "ransac"}));
-  EXPECT_EQ(reg.Names(Stage::kInpainter), (std::vector<std::string>{"none"}));
+  EXPECT_EQ(reg.Names(Stage::kInpainter), (std::vector<std::string>{"laplacian", "lbs", "none"}));
   const PluginManifest& h = reg.Get(Stage::kCornerDetector, "harris");
   EXPECT_EQ(h.abi_version, 1u);
   EXPECT_TRUE(std::any_of(h.options.begin(), h.options.end(), [](auto& o) { return o.name == "harris_k"; }));
@@ -195,7 +195,8 @@ TEST(PluginLoader, ConcurrentCreationLoadsOnce) {
 }
 
 TEST(PluginLoader, GeneratedManifestMatchesLibrary) {
-  std::vector<std::string> names = {"harris", "shitomasi", "tesseract", "ransac", "dlt", "none"};
+  std::vector<std::string> names = {"harris", "shitomasi", "tesseract", "ransac",
+                                    "dlt",    "none",      "laplacian", "lbs"};
 #ifdef SUITCAP_TEST_HAVE_CNN
   names.push_back("cnn");
 #endif

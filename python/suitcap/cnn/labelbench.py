@@ -1,7 +1,7 @@
 """Wrong labels over many labeled corners: the issue's "zero wrong labels through the whole 2D
 pipeline over >= 100,000 labeled corners" on held-out studio captures.
 
-    python -m suitcap.cnn.labelbench --out DIR [--captures 16] [--config configs/cnn.yaml]
+    python -m suitcap.cnn.labelbench --out DIR [--captures 8] [--frames 8] [--config configs/cnn.yaml]
 
 Renders ``--captures`` tiny-preset studio captures (640×480 crops of 4000×2160 cameras, all 16
 ring cameras, ``--frames`` frames each) of new actors (seeds 5001, 5002, ...) in the held-out
@@ -23,7 +23,9 @@ from pathlib import Path
 MOTIONS = ("yoga", "calisthenics", "walk", "gymnastics", "roll")
 
 
-def run(out: Path, captures: int, frames: int, config: Path, seed0: int = 5001, progress=True) -> dict:
+def run(
+    out: Path, captures: int, frames: int, config: Path, seed0: int = 5001, progress=True, render_only=False
+) -> dict:
     import suitcap
     from suitcap import eval as ev
     from suitcap.studio.studio import generate
@@ -39,11 +41,16 @@ def run(out: Path, captures: int, frames: int, config: Path, seed0: int = 5001, 
         res = cap / "eval.json"
         if not res.is_file():
             params = {"keep_cameras": 16, "frames": frames, "motion": MOTIONS[k % len(MOTIONS)], "styles": "heldout"}
-            generate(cap / "capture", "tiny", seed, params, force=True, progress=False)
+            if not (cap / "capture" / "capture.json").is_file():
+                generate(cap / "capture", "tiny", seed, params, force=True, progress=False)
+            if render_only:
+                if progress:
+                    print(f"[labelbench] rendered {k + 1}/{captures} ({time.time() - t0:.0f} s)", file=sys.stderr)
+                continue
+            images = str(cap / "capture" / "images" / "{camera}" / "{frame}.png")
             core.run_capture(
-                str(config), str(cap / "capture" / "rig"), str(cap / "capture" / "suit.json"),
-                str(cap / "capture" / "images"), str(cap / "run"), [], list(suitcap.plugin_dirs()),
-                False, True, True,
+                str(config), str(cap / "capture" / "rig"), str(cap / "capture" / "suit.json"), images,
+                str(cap / "run"), [], list(suitcap.plugin_dirs()), False, True, True,
             )  # fmt: skip
             r = ev.evaluate(cap / "capture", cap / "run", c3d=None)
             atomic_write_bytes(
@@ -55,7 +62,9 @@ def run(out: Path, captures: int, frames: int, config: Path, seed0: int = 5001, 
             "seed": seed,
             "visible": lab["visible"],
             "labels": lab["labels"],
+            "labeled_ids": lab["labeled_ids"],
             "wrong": lab["wrong"],
+            "wrong_near_invisible_truth": lab["wrong_near_invisible_truth"],
             "labeled_fraction": lab["labeled_fraction"],
             "points": p3["points"],
             "points_wrong": p3["wrong"],
@@ -83,12 +92,15 @@ def run(out: Path, captures: int, frames: int, config: Path, seed0: int = 5001, 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m suitcap.cnn.labelbench", description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, type=Path)
-    ap.add_argument("--captures", type=int, default=16)
-    ap.add_argument("--frames", type=int, default=4)
-    ap.add_argument("--config", type=Path, default=Path(__file__).resolve().parents[3] / "configs" / "cnn.yaml")
+    ap.add_argument("--captures", type=int, default=8)
+    ap.add_argument("--frames", type=int, default=8)
+    ap.add_argument("--config", type=Path, default=Path("configs/cnn.yaml"), help="relative to the working directory")
     ap.add_argument("--seed", type=int, default=5001, help="first actor seed")
+    ap.add_argument("--render-only", action="store_true", help="only render the captures (for a later run)")
     a = ap.parse_args(argv)
-    s = run(a.out, a.captures, a.frames, a.config, a.seed)
+    s = run(a.out, a.captures, a.frames, a.config, a.seed, render_only=a.render_only)
+    if a.render_only:
+        return 0
     t = s["total"]
     print(
         f"{len(s['captures'])} captures: {t['labels']} labeled 2D corners, {t['wrong']} wrong labels, "

@@ -143,16 +143,21 @@ def image_samples(grey8, truth: dict, corners: np.ndarray, rng: np.random.Genera
     return counts
 
 
-def generate(data_root: Path | None, out: Path, progress: bool = True, annotations: dict | None = None) -> dict:
+def generate(
+    data_root: Path | None,
+    out: Path,
+    progress: bool = True,
+    annotations: dict | None = None,
+    config: Path = Path("configs/cnn.yaml"),
+) -> dict:
     """quads-<split>.npz for every split of a ``suitcap.cnn.data`` dataset folder, plus the
     human-annotated images of ``annotations`` ({split: [annotation files or folders]},
     docs/annotation-format.md) in their splits."""
     import suitcap
     from suitcap import _core
 
-    root = Path(__file__).resolve().parents[3]
-    cfg = root / "configs" / "cnn.yaml"
-    pipe = _core.Pipeline(str(cfg), ["corner_detector.threads=2"], list(suitcap.plugin_dirs()))
+    # the run-time corner detector of the config (its quad classifier is not used here)
+    pipe = _core.Pipeline(str(config), ["corner_detector.threads=2"], list(suitcap.plugin_dirs()))
     caps = cdata.find_captures([data_root]) if data_root is not None else []
     by_split: dict[str, list[Path]] = {}
     for c in caps:

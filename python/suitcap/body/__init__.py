@@ -1,0 +1,39 @@
+"""The actor body model (paper §5; docs/body.md): the ``suitcap.actor-model`` file, skinning, a reference pose fit,
+and the initial model built from anny.
+
+The C++ module ``modules/body`` (skinning, Ceres pose fit, cotangent Laplacian, CGAL geodesics, CHOLMOD hole
+filling) and the ``lbs`` / ``laplacian`` inpainter plugins read the same file.
+"""
+
+from .anny_init import JOINTS_16, JOINTS_16_THREE_SPINE, bone_groups, model_from_anny
+from .model import (
+    ActorModel,
+    ActorModelError,
+    PoseFit,
+    fit_pose,
+    inverse_skin,
+    read_model,
+    rigid_start_pose,
+    rotvec_to_matrix,
+    skin,
+    skin_jacobian,
+    write_model,
+)
+
+__all__ = [
+    "JOINTS_16",
+    "JOINTS_16_THREE_SPINE",
+    "ActorModel",
+    "ActorModelError",
+    "PoseFit",
+    "bone_groups",
+    "fit_pose",
+    "inverse_skin",
+    "model_from_anny",
+    "read_model",
+    "rigid_start_pose",
+    "rotvec_to_matrix",
+    "skin",
+    "skin_jacobian",
+    "write_model",
+]
