@@ -23,6 +23,15 @@ suitcap_module(body SOURCES actor_model.cc skinning.cc pose_fit.cc mesh_ops.cc g
   PRIVATE Ceres::ceres suitcap::cholmod CGAL::CGAL nlohmann_json::nlohmann_json)
 # The heat method (Heat_method_3) solves with Eigen.
 set_source_files_properties(geodesic.cc PROPERTIES COMPILE_DEFINITIONS CGAL_EIGEN3_ENABLED)
+# CGAL 5.5's Eigen_sparse_matrix default constructor leaves the bool
+# m_is_symmetric uninitialised and swap() reads it (CGAL/Eigen_sparse_matrix.h
+# :55 and :107; UBSan: "load of value 86, which is not a valid value for type
+# 'bool'"), which the heat method's temporaries hit: a bug in the library's
+# header, not ours. That check only, in this file only; the geodesic tests
+# check the distances themselves.
+if(SUITCAP_UBSAN)
+  set_source_files_properties(geodesic.cc PROPERTIES COMPILE_OPTIONS "-fno-sanitize=bool")
+endif()
 
 suitcap_module_test(actor_model_test SOURCES actor_model_test.cc LIBS suitcap::body nlohmann_json::nlohmann_json)
 suitcap_module_test(skinning_test SOURCES skinning_test.cc LIBS suitcap::body)
