@@ -15,6 +15,7 @@ function(suitcap_add_plugin name)
   endif()
   add_library(suitcap_${name} MODULE ${P_SOURCES})
   target_link_libraries(suitcap_${name} PRIVATE suitcap::stages ${P_LIBS})
+  target_include_directories(suitcap_${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})  # plugins/cnn_common
   target_compile_definitions(suitcap_${name} PRIVATE ${P_DEFINITIONS})
   set_target_properties(suitcap_${name} PROPERTIES
     PREFIX ""

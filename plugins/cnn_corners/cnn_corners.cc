@@ -18,8 +18,6 @@
 // file's suitcap.json extra file and a dry run) are checked at load. libtorch
 // stays inside this library (hidden symbols, dlopen'ed RTLD_LOCAL).
 #include <ATen/Parallel.h>
-#include <dlfcn.h>
-#include <openssl/evp.h>
 #include <torch/script.h>
 
 #include <algorithm>
@@ -30,6 +28,7 @@
 #include <opencv2/core.hpp>
 #include <sstream>
 
+#include "cnn_common/model_file.h"
 #include "stages/plugin_sdk.h"
 
 namespace suitcap {
@@ -40,26 +39,12 @@ constexpr int kMargin = 6;   // paper A.1: 6 px margin per side
 constexpr int kWindow = 20;  // 8 + 2 * 6: the network's input crop
 constexpr float kSkippedLogit = -30.0f;
 
-std::string Sha256Hex(const std::string& bytes) {
-  unsigned char md[EVP_MAX_MD_SIZE];
-  unsigned int n = 0;
-  if (EVP_Digest(bytes.data(), bytes.size(), md, &n, EVP_sha256(), nullptr) != 1) {
-    throw Error("SHA-256 failed");
-  }
-  static const char* hex = "0123456789abcdef";
-  std::string out;
-  for (unsigned int i = 0; i < n; ++i) {
-    out += hex[md[i] >> 4];
-    out += hex[md[i] & 15];
-  }
-  return out;
-}
+using cnn_plugin::Sha256Hex;
 
 // The shipped model: <this library's directory>/../models/cornerdet.pt.
 std::filesystem::path DefaultModel() {
-  Dl_info info;
-  if (dladdr(reinterpret_cast<void*>(&DefaultModel), &info) == 0 || info.dli_fname == nullptr) return {};
-  return std::filesystem::path(info.dli_fname).parent_path().parent_path() / "models" / "cornerdet.pt";
+  const std::filesystem::path dir = cnn_plugin::ShippedModelDir();
+  return dir.empty() ? dir : dir / "cornerdet.pt";
 }
 
 class CnnCornerDetector : public CornerDetector {

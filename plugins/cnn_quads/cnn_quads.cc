@@ -44,8 +44,6 @@
 // and a dry run checking output shapes. libtorch stays inside this library
 // (hidden symbols, dlopen'ed RTLD_LOCAL).
 #include <ATen/Parallel.h>
-#include <dlfcn.h>
-#include <openssl/evp.h>
 #include <torch/script.h>
 
 #include <algorithm>
@@ -55,35 +53,16 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "cnn_common/model_file.h"
 #include "stages/plugin_sdk.h"
 
 namespace suitcap {
 namespace {
 
-std::string Sha256Hex(const std::string& bytes) {
-  unsigned char md[EVP_MAX_MD_SIZE];
-  unsigned int n = 0;
-  if (EVP_Digest(bytes.data(), bytes.size(), md, &n, EVP_sha256(), nullptr) != 1) {
-    throw Error("SHA-256 failed");
-  }
-  static const char* hex = "0123456789abcdef";
-  std::string out;
-  for (unsigned int i = 0; i < n; ++i) {
-    out += hex[md[i] >> 4];
-    out += hex[md[i] & 15];
-  }
-  return out;
-}
+using cnn_plugin::Sha256Hex;
 
 bool IsSha256(const std::string& s) {
   return s.size() == 64 && s.find_first_not_of("0123456789abcdefABCDEF") == std::string::npos;
-}
-
-// The shipped models' folder: <this library's directory>/../models.
-std::filesystem::path DefaultModelDir() {
-  Dl_info info;
-  if (dladdr(reinterpret_cast<void*>(&DefaultModelDir), &info) == 0 || info.dli_fname == nullptr) return {};
-  return std::filesystem::path(info.dli_fname).parent_path().parent_path() / "models";
 }
 
 // A loaded, checked TorchScript model and its suitcap.json signature.
@@ -239,7 +218,7 @@ class CnnQuadClassifier : public QuadClassifier {
 
   explicit CnnQuadClassifier(const Options& o) : o_(o), size_(o.rectified_inner + 2 * o.rectified_margin) {
     if (o_.threads > 0) at::set_num_threads(o_.threads);
-    const std::filesystem::path dir = DefaultModelDir();
+    const std::filesystem::path dir = cnn_plugin::ShippedModelDir();
     rejector_ =
         LoadModel("rejector_model",
                   o_.rejector_model.empty() ? dir / "rejector.pt" : std::filesystem::path(o_.rejector_model),

@@ -168,20 +168,12 @@ def upright(d: dict):
 # ----------------------------------------------------------------------------- metrics
 
 
-def _predict(model, pix: np.ndarray, batch=512) -> np.ndarray:
-    model.eval()
-    out = []
-    with torch.inference_mode():
-        for s in range(0, len(pix), batch):
-            out.append(model(torch.from_numpy(pix[s : s + batch].astype(np.float32) / 255.0)[:, None]).numpy())
-    return np.concatenate(out)
-
-
 def rejector_metrics(model, d: dict, min_upright=0.5, max_other=0.5) -> dict:
     """Candidate-level decisions of the plugin's rule (quadnets.classify step 2) on a split."""
     keep = d["label"] != -2
     lab = d["label"][keep].astype(int)
-    p = 1 / (1 + np.exp(-_predict(model, d["pixels"][keep]).astype(np.float64)))
+    model.eval()
+    p = 1 / (1 + np.exp(-qn._run(model, d["pixels"][keep], 512).astype(np.float64)))
     best = p.argmax(1)
     pb = p[np.arange(len(p)), best]
     other = np.where(np.eye(4, dtype=bool)[best], -1, p).max(1)
@@ -198,21 +190,15 @@ def rejector_metrics(model, d: dict, min_upright=0.5, max_other=0.5) -> dict:
     }
 
 
-def _conf(model, pix):
-    logits = _predict(model, pix).astype(np.float64)
-    e = np.exp(logits - logits.max(2, keepdims=True))
-    prob = e / e.sum(2, keepdims=True)
-    return prob.argmax(2), prob.max(2).min(1)
-
-
 def recognet_metrics(model, pix: np.ndarray, codes: np.ndarray, min_conf=0.9) -> dict:
     """Reading accuracy on upright squares, and how often a square turned by 180° / 90° is still
     read with confidence >= min_conf (it should not be)."""
-    ch, conf = _conf(model, pix)
+    model.eval()
+    ch, conf = qn._read(model, pix, 512)
     right = (ch == codes).all(1)
     acc = conf >= min_conf
-    _, conf180 = _conf(model, np.ascontiguousarray(np.rot90(pix, 2, axes=(1, 2))))
-    _, conf90 = _conf(model, np.ascontiguousarray(np.rot90(pix, 1, axes=(1, 2))))
+    _, conf180 = qn._read(model, np.rot90(pix, 2, axes=(1, 2)), 512)
+    _, conf90 = qn._read(model, np.rot90(pix, 1, axes=(1, 2)), 512)
     return {
         "accepted_turned_180": int((conf180 >= min_conf).sum()),
         "accepted_turned_90": int((conf90 >= min_conf).sum()),
