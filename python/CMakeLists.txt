@@ -8,8 +8,8 @@ endif()
 set(pybind11_DIR ${_pybind11_dir})
 find_package(pybind11 CONFIG REQUIRED)
 
-pybind11_add_module(_core bindings.cc)
-target_link_libraries(_core PRIVATE suitcap::pipeline suitcap::geometry suitcap::quads)
+pybind11_add_module(_core bindings.cc bindings_body.cc bindings_body_fit.cc)
+target_link_libraries(_core PRIVATE suitcap::pipeline suitcap::geometry suitcap::quads suitcap::body)
 set_target_properties(_core PROPERTIES
   LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/python/suitcap
   BUILD_RPATH "${SUITCAP_EZC3D_LIBDIR}"

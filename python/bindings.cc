@@ -135,6 +135,51 @@ class PyPipeline {
     return out;
   }
 
+  // The sequence stage: labeled points of K frames -> complete vertices with
+  // the config's inpainter (as RunCapture builds its input; no suit quads).
+  py::tuple Inpaint(const std::vector<int>& frame_numbers, int num_vertices, const py::list& points) {
+    if (static_cast<size_t>(points.size()) != frame_numbers.size())
+      throw Error("inpaint: " + std::to_string(points.size()) + " point lists for " +
+                  std::to_string(frame_numbers.size()) + " frames");
+    if (num_vertices < 1) throw Error("inpaint: num_vertices must be >= 1");
+    InpaintInput in;
+    in.num_vertices = num_vertices;
+    in.frame_numbers = frame_numbers;
+    for (size_t k = 0; k < frame_numbers.size(); ++k) {
+      const auto t = points[k].cast<py::tuple>();
+      if (t.size() != 2) throw Error("inpaint: points[" + std::to_string(k) + "]: expected (ids, xyz)");
+      const auto ids = t[0].cast<py::array_t<int64_t, py::array::c_style | py::array::forcecast>>();
+      const auto xyz = t[1].cast<py::array_t<double, py::array::c_style | py::array::forcecast>>();
+      if (ids.ndim() != 1 || xyz.ndim() != 2 || xyz.shape(1) != 3 || xyz.shape(0) != ids.shape(0))
+        throw Error("inpaint: points[" + std::to_string(k) + "]: expected ids (P,) and xyz (P, 3)");
+      const auto id = ids.unchecked<1>();
+      const auto p = xyz.unchecked<2>();
+      std::vector<Point3> frame(ids.shape(0));
+      for (py::ssize_t i = 0; i < ids.shape(0); ++i) {
+        if (id(i) < 0 || id(i) >= num_vertices)
+          throw Error("inpaint: points[" + std::to_string(k) + "]: id " + std::to_string(id(i)) +
+                      " out of range [0, " + std::to_string(num_vertices) + ")");
+        frame[i].corner_id = static_cast<int>(id(i));
+        frame[i].xyz_mm = Eigen::Vector3d(p(i, 0), p(i, 1), p(i, 2));
+      }
+      in.points.push_back(std::move(frame));
+    }
+    InpaintResult r;
+    {
+      py::gil_scoped_release release;
+      r = pipeline_.CreateInpainter()->Inpaint(in);
+    }
+    const py::ssize_t kf = r.num_frames, n = r.num_vertices;
+    py::array_t<double> xyz({kf, n, py::ssize_t{3}});
+    py::array_t<int8_t> state({kf, n});
+    std::memcpy(xyz.mutable_data(), r.xyz.data(), r.xyz.size() * sizeof(double));
+    auto st = state.mutable_unchecked<2>();
+    for (py::ssize_t k = 0; k < kf; ++k)
+      for (py::ssize_t i = 0; i < n; ++i)
+        st(k, i) = static_cast<int8_t>(r.state[k * n + i]);  // VertexState values
+    return py::make_tuple(xyz, state);
+  }
+
   std::string config_hash() const { return config_.Hash(); }
 
  private:
@@ -151,6 +196,9 @@ class PyPipeline {
 };
 
 }  // namespace
+
+void BindBody(py::module_& m);     // bindings_body.cc
+void BindBodyFit(py::module_& m);  // bindings_body_fit.cc
 
 PYBIND11_MODULE(_core, m) {
   m.doc() = "suitcap C++ core: cameras (libmrcal), suits, stage plugins, the pipeline";
@@ -267,7 +315,38 @@ PYBIND11_MODULE(_core, m) {
            "confidence)]")
       .def("triangulate", &PyPipeline::Triangulate, py::arg("rig_dir"), py::arg("observations"),
            "the per-frame stage: [(corner_id, camera_index, x, y)] -> labeled 3D points")
+      .def("inpaint", &PyPipeline::Inpaint, py::arg("frame_numbers"), py::arg("num_vertices"),
+           py::arg("points"),
+           "the sequence stage: [(ids (P,), xyz (P, 3) mm)] per frame -> (xyz (K, N, 3) with NaN where "
+           "missing, "
+           "state (K, N) int8: 0 missing, 1 observed, 2 filled)")
       .def_property_readonly("config_hash", &PyPipeline::config_hash);
+
+  m.def(
+      "write_c3d",
+      [](const std::string& path, py::array_t<double, py::array::c_style | py::array::forcecast> xyz,
+         py::array_t<int8_t, py::array::c_style | py::array::forcecast> state, double fps) {
+        if (xyz.ndim() != 3 || xyz.shape(2) != 3) throw Error("write_c3d: xyz: expected a (K, N, 3) array");
+        if (state.ndim() != 2 || state.shape(0) != xyz.shape(0) || state.shape(1) != xyz.shape(1))
+          throw Error("write_c3d: state: expected a (K, N) array matching xyz");
+        InpaintResult r;
+        r.num_frames = static_cast<int>(xyz.shape(0));
+        r.num_vertices = static_cast<int>(xyz.shape(1));
+        r.xyz.assign(xyz.data(), xyz.data() + xyz.size());
+        r.state.resize(state.size());
+        for (py::ssize_t i = 0; i < state.size(); ++i) {
+          const int8_t s = state.data()[i];
+          if (s < 0 || s > 2)
+            throw Error("write_c3d: state: values must be 0 (missing), 1 (observed), 2 (filled)");
+          r.state[i] = static_cast<VertexState>(s);
+        }
+        py::gil_scoped_release release;
+        WriteC3d(path, r, fps);
+      },
+      py::arg("path"), py::arg("xyz"), py::arg("state"), py::arg("fps"),
+      "write (K, N, 3) vertex trajectories (mm) and their (K, N) states as C3D (residual 0 observed, 1 "
+      "filled, "
+      "-1 missing)");
 
   m.def(
       "run_capture",
@@ -298,4 +377,7 @@ PYBIND11_MODULE(_core, m) {
       py::arg("config"), py::arg("rig"), py::arg("suit"), py::arg("images"), py::arg("out"),
       py::arg("overrides") = std::vector<std::string>{}, py::arg("plugin_path") = std::vector<std::string>{},
       py::arg("resume") = false, py::arg("overwrite") = false, py::arg("quiet") = true);
+
+  BindBody(m);
+  BindBodyFit(m);
 }

@@ -18,7 +18,8 @@ endif()
 set(CGAL_DO_NOT_WARN_ABOUT_CMAKE_BUILD_TYPE TRUE)
 find_package(CGAL 5 REQUIRED)
 
-suitcap_module(body SOURCES actor_model.cc skinning.cc pose_fit.cc mesh_ops.cc geodesic.cc hole_fill.cc
+suitcap_module(body SOURCES actor_model.cc skinning.cc pose_fit.cc mesh_ops.cc geodesic.cc hole_fill.cc rest_mesh.cc
+  refine.cc
   PUBLIC Eigen3::Eigen suitcap::util
   PRIVATE Ceres::ceres suitcap::cholmod CGAL::CGAL nlohmann_json::nlohmann_json)
 # The heat method (Heat_method_3) solves with Eigen.
@@ -38,6 +39,8 @@ suitcap_module_test(skinning_test SOURCES skinning_test.cc LIBS suitcap::body)
 suitcap_module_test(pose_fit_test SOURCES pose_fit_test.cc LIBS suitcap::body)
 suitcap_module_test(mesh_ops_test SOURCES mesh_ops_test.cc LIBS suitcap::body)
 suitcap_module_test(hole_fill_test SOURCES hole_fill_test.cc LIBS suitcap::body)
+suitcap_module_test(rest_mesh_test SOURCES rest_mesh_test.cc LIBS suitcap::body)
+suitcap_module_test(refine_test SOURCES refine_test.cc LIBS suitcap::body)
 
 # The `laplacian` and `lbs` inpainter plugins through the plugin registry (a
 # cross-module suite: it belongs with the others in tests/CMakeLists.txt, it

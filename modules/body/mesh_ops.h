@@ -51,7 +51,12 @@ constexpr double kUnreachable = std::numeric_limits<double>::infinity();
 // Geodesic distance (mm, along the surface) from every vertex to the nearest
 // of `sources` (vertex ids). Vertices in a connected component without a
 // source, and vertices in no triangle (unless a source), get kUnreachable.
-// Throws Error for a source out of range or a non-manifold mesh CGAL rejects.
+// Degenerate triangles (a zero-length edge or no area) are left out, and a
+// vertex whose triangles form several fans is split into one copy per fan
+// (CGAL orient_polygon_soup; its distance is the least over its copies), so
+// any triangle soup works; a piece joined to the rest only through such a
+// vertex is then a component of its own. Throws Error for a source out of
+// range.
 std::vector<double> GeodesicDistances(const Eigen::MatrixX3d& v, const Triangles& triangles,
                                       const std::vector<int>& sources,
                                       GeodesicMethod method = GeodesicMethod::kExact);

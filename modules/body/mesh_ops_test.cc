@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include <cmath>
 #include <cstdio>
 #include <random>
 
@@ -154,6 +155,33 @@ TEST(Geodesic, FlatGridGivesEuclideanDistances) {
     EXPECT_LT(heat.max_rel, 0.15) << src;
     std::printf("[ geodesic ] flat grid, source %d: heat mean rel %.4f, max %.4f\n", src, heat.mean_rel,
                 heat.max_rel);
+  }
+}
+
+// Coincident vertices (corners a registration could not place apart) and a
+// bowtie vertex (two fans) must neither hang CGAL nor spoil the distances
+// elsewhere: the degenerate triangles are left out and the bowtie duplicated,
+// so a sheet joined only through it is a piece of its own (unreachable unless
+// it holds a source; GeodesicMatrix falls back to Euclidean distances there).
+TEST(Geodesic, DegenerateTrianglesAndBowtiesAreHandled) {
+  auto g = MakeGrid(12, 10, 10.0, true);
+  // collapse one vertex onto its neighbour: its triangles become degenerate
+  const int a = g.id(5, 5), b = g.id(6, 5);
+  g.v.row(a) = g.v.row(b);
+  // a second sheet touching the grid at one corner vertex only (a bowtie)
+  const int c0 = g.id(11, 9);
+  const int n0 = static_cast<int>(g.v.rows());
+  g.v.conservativeResize(n0 + 2, 3);
+  g.v.row(n0) = g.v.row(c0) + Eigen::RowVector3d(10, 0, 0);
+  g.v.row(n0 + 1) = g.v.row(c0) + Eigen::RowVector3d(0, 10, 0);
+  g.triangles.push_back({c0, n0, n0 + 1});
+  const int src = g.id(0, 0);
+  for (const GeodesicMethod m : {GeodesicMethod::kExact, GeodesicMethod::kHeat}) {
+    const std::vector<double> d = GeodesicDistances(g.v, g.triangles, {src}, m);
+    const double far = (g.v.row(g.id(11, 0)) - g.v.row(src)).norm();
+    EXPECT_NEAR(d[g.id(11, 0)], far, m == GeodesicMethod::kExact ? 1e-6 : 0.1 * far);
+    EXPECT_TRUE(std::isfinite(d[c0]));
+    EXPECT_TRUE(d[n0] == kUnreachable || d[n0] > d[c0]);
   }
 }
 

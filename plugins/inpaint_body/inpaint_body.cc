@@ -152,21 +152,28 @@ class BodyInpainter : public Inpainter {
   InpaintResult Inpaint(const InpaintInput& in) override {
     const ActorModel& m = *model_;
     const int kf = static_cast<int>(in.frame_numbers.size());
-    const int n = in.num_vertices;
+    // The model's first vertices are the suit's corners; a model may have
+    // more (mesh vertices added to close the rest mesh, never observed). The
+    // first in.num_vertices model vertices are returned: the pipeline asks for
+    // the suit's corners (what it writes to the C3D), `suitcap body fill` for
+    // every model vertex (its meshes).
+    const int corners = in.num_vertices;
+    const int n = m.num_vertices();
+    const int n_out = corners;
     if (static_cast<int>(in.points.size()) != kf) {
       throw Error("inpaint input: " + std::to_string(in.points.size()) + " point lists for " +
                   std::to_string(kf) + " frames");
     }
-    if (n != m.num_vertices()) {
+    if (n < corners) {
       throw Error(o_.model + ": the actor model has " + std::to_string(m.num_vertices()) +
-                  " vertices but the suit has " + std::to_string(n) +
+                  " vertices but the suit has " + std::to_string(corners) +
                   " corners (a model built for another suit?)");
     }
     InpaintResult r;
     r.num_frames = kf;
-    r.num_vertices = n;
-    r.xyz.assign(3 * static_cast<size_t>(kf) * n, std::nan(""));
-    r.state.assign(static_cast<size_t>(kf) * n, VertexState::kMissing);
+    r.num_vertices = n_out;
+    r.xyz.assign(3 * static_cast<size_t>(kf) * n_out, std::nan(""));
+    r.state.assign(static_cast<size_t>(kf) * n_out, VertexState::kMissing);
     if (kf == 0) return r;
 
     // Observations per frame, validated.
@@ -175,9 +182,9 @@ class BodyInpainter : public Inpainter {
     for (int f = 0; f < kf; ++f) {
       std::vector<char> seen(n, 0);
       for (const Point3& p : in.points[f]) {
-        if (p.corner_id < 0 || p.corner_id >= n) {
+        if (p.corner_id < 0 || p.corner_id >= corners) {
           throw Error("frame " + std::to_string(in.frame_numbers[f]) + ": point with corner id " +
-                      std::to_string(p.corner_id) + " outside the " + std::to_string(n) + " vertices");
+                      std::to_string(p.corner_id) + " outside the " + std::to_string(corners) + " corners");
         }
         if (!p.xyz_mm.allFinite()) {
           throw Error("frame " + std::to_string(in.frame_numbers[f]) + ": point of corner " +
@@ -254,13 +261,13 @@ class BodyInpainter : public Inpainter {
 #else
       const Eigen::MatrixX3d v = Skin(m, pose[f]);
 #endif
-      for (int i = 0; i < n; ++i) {
-        const size_t e = static_cast<size_t>(f) * n + i;
+      for (int i = 0; i < n_out; ++i) {
+        const size_t e = static_cast<size_t>(f) * n_out + i;
         for (int c = 0; c < 3; ++c) r.xyz[3 * e + c] = v(i, c);
         r.state[e] = VertexState::kFilled;
       }
       for (size_t k = 0; k < ids[f].size(); ++k) {
-        const size_t e = static_cast<size_t>(f) * n + ids[f][k];
+        const size_t e = static_cast<size_t>(f) * n_out + ids[f][k];
         for (int c = 0; c < 3; ++c) r.xyz[3 * e + c] = pts[f](k, c);
         r.state[e] = VertexState::kObserved;
       }

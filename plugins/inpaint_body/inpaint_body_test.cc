@@ -7,6 +7,7 @@
 // clear errors.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <numbers>
@@ -139,6 +140,42 @@ TEST(BodyInpainters, LaplacianRecoversHiddenCornersBetterThanLbs) {
   // is left is mostly the pose bias the inflation causes (0.3–0.4 mm) and
   // frame 7, whose pose is interpolated from frames 6 and 8.
   EXPECT_LT(e_lap, 0.8);
+}
+
+// A model may have more vertices than the suit has corners (mesh vertices
+// added to close the rest mesh, never observed): the inpainter returns the
+// first in.num_vertices model vertices, so asking for the corners gives the
+// corners and asking for all gives the added ones filled too.
+TEST(BodyInpainters, ModelsWithAddedMeshVertices) {
+  const PluginRegistry reg = Registry();
+  const Sequence seq(6, 0.6, -1, 4);
+  const int n = seq.model.num_vertices();
+  const int corners = n - 10;
+  InpaintInput in = seq.input;
+  for (auto& pts : in.points) {
+    pts.erase(std::remove_if(pts.begin(), pts.end(), [&](const Point3& p) { return p.corner_id >= corners; }),
+              pts.end());
+  }
+  const OptionValues opts = {{"model", seq.model_path.string()}};
+  for (const char* name : {"laplacian", "lbs"}) {
+    in.num_vertices = corners;
+    const InpaintResult c = reg.CreateInpainter(name, opts)->Inpaint(in);
+    EXPECT_EQ(c.num_vertices, corners) << name;
+    in.num_vertices = n;
+    const InpaintResult m = reg.CreateInpainter(name, opts)->Inpaint(in);
+    ASSERT_EQ(m.num_vertices, n) << name;
+    for (int f = 0; f < m.num_frames; ++f) {
+      for (int i = corners; i < n; ++i) {
+        const size_t e = static_cast<size_t>(f) * n + i;
+        EXPECT_EQ(m.state[e], VertexState::kFilled);
+        EXPECT_TRUE(std::isfinite(m.xyz[3 * e]));
+      }
+      for (int i = 0; i < corners; ++i) {  // the corners are the same in both
+        EXPECT_EQ(m.xyz[3 * (static_cast<size_t>(f) * n + i)],
+                  c.xyz[3 * (static_cast<size_t>(f) * corners + i)]);
+      }
+    }
+  }
 }
 
 TEST(BodyInpainters, BadOptionsAndInputsAreClearErrors) {

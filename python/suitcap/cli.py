@@ -9,6 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .body.cli import HELP as _BODY_HELP
+from .body.cli import add_arguments as _add_body
+from .body.cli import run as _run_body
 from .calibrate.cli import HELP as _CALIBRATE_HELP
 from .calibrate.cli import add_arguments as _add_calibrate
 from .calibrate.cli import run as _run_calibrate
@@ -185,6 +188,7 @@ COMMANDS = {
     "eval": (_add_eval, _run_eval, "score a run folder against a capture's truth"),
     "calibrate": (_add_calibrate, _run_calibrate, _CALIBRATE_HELP),
     "compare": (_add_compare, _run_compare, _COMPARE_HELP),
+    "body": (_add_body, _run_body, _BODY_HELP),
 }
 
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from .model import ActorModel, write_model
 
-__all__ = ["JOINTS_16", "JOINTS_16_THREE_SPINE", "bone_groups", "model_from_anny"]
+__all__ = ["JOINTS_16", "JOINTS_16_THREE_SPINE", "bone_groups", "model_from_anny", "model_from_corners"]
 
 # (joint, parent, bone whose head is the joint's rest position, bones or bone-name patterns merged into it).
 # A pattern "finger*.L" matches every anny bone with that prefix and side.
@@ -110,7 +110,6 @@ def model_from_anny(suit, phenotype: dict, topology=None, joints=JOINTS_16, out=
     ``out`` (atomically) when given. Raises ValueError for a suit without the studio's per-corner ``face`` / ``bary``
     or a topology of another suit.
     """
-    from suitcap.studio import body as bodymod  # noqa: PLC0415  (torch + anny: imported on use)
 
     suit_d = _load(suit, "suit")
     if topology is None:
@@ -132,6 +131,34 @@ def model_from_anny(suit, phenotype: dict, topology=None, joints=JOINTS_16, out=
     if not seen.all():
         raise ValueError(f"suit: corners: {int((~seen).sum())} of {n} corner ids missing")
 
+    return model_from_corners(
+        faces,
+        bary,
+        phenotype,
+        topo,
+        suit_name=str(suit_d.get("name", "")),
+        joints=joints,
+        out=out,
+        provenance={"builder": "suitcap.body.model_from_anny"},
+    )
+
+
+def model_from_corners(
+    faces,
+    bary,
+    phenotype: dict,
+    topology: dict,
+    suit_name: str = "",
+    joints=JOINTS_16,
+    out=None,
+    provenance: dict | None = None,
+) -> ActorModel:
+    """The actor model of corners sitting at anny template triangles ``faces`` (N,) with barycentric coordinates
+    ``bary`` (N, 3), on anny's rest mesh of ``phenotype`` (module docstring); quads from ``topology``."""
+    from suitcap.studio import body as bodymod  # noqa: PLC0415  (torch + anny: imported on use)
+
+    faces = np.asarray(faces, dtype=np.int64)
+    bary = np.asarray(bary, dtype=np.float64)
     tm = bodymod.template()
     rest_v, _ = bodymod.rest_mesh(phenotype)
     bones = bodymod.rest_bone_poses(phenotype)
@@ -150,7 +177,7 @@ def model_from_anny(suit, phenotype: dict, topology=None, joints=JOINTS_16, out=
     index = {b: i for i, b in enumerate(tm.bone_labels)}
     jpos = np.array([bones[index[j[2]], :3, 3] for j in joints])
     parents = [-1 if j[1] is None else names.index(j[1]) for j in joints]
-    quads = np.array([q["corners"] for q in topo["quads"]], dtype=np.int64).reshape(-1, 4)
+    quads = np.array([q["corners"] for q in topology["quads"]], dtype=np.int64).reshape(-1, 4)
     model = ActorModel(
         rest=rest,
         joint_names=names,
@@ -158,14 +185,14 @@ def model_from_anny(suit, phenotype: dict, topology=None, joints=JOINTS_16, out=
         joints=jpos,
         weights=w,
         quads=quads,
-        suit=str(suit_d.get("name", "")),
+        suit=suit_name,
         provenance={
-            "builder": "suitcap.body.model_from_anny",
+            **(provenance or {}),
             "phenotype": {k: float(v) for k, v in bodymod.check_phenotype(phenotype).items()},
             "joint_bones": {j[0]: j[3] for j in joints},
         },
     )
-    model.validate("model_from_anny")
+    model.validate("model_from_corners")
     if out is not None:
         write_model(out, model)
     return model

@@ -1,0 +1,96 @@
+"""Speed of the body stage (issue 6 targets): ``python -m suitcap.body.bench --truth CAP --model actor.json``.
+
+* refinement on a ``--frames``-frame training sequence (default 1000: the capture's truth points, cycled through its
+  frames when it has fewer — the cost depends on the point count per frame, not on the poses), ``--rounds``
+  alternations, seconds per round and in all;
+* hole filling of one 150-frame window (the ``laplacian`` inpainter, all included: pose fits, unposing, the solve,
+  skinning) vs the ``lbs`` inpainter on the same frames, side by side in one run.
+
+Prints one line per figure and writes ``--json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from .register import SequencePoints, load_truth_points
+from .run import _atomic_json, fill, refine_model
+
+
+def _cycled(seq: SequencePoints, n: int) -> SequencePoints:
+    k = len(seq)
+    idx = [i % k for i in range(n)]
+    return SequencePoints(list(range(n)), [seq.ids[i] for i in idx], [seq.xyz[i] for i in idx], seq.source)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m suitcap.body.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--truth", required=True, help="a studio capture (truth points seen by >= 2 cameras)")
+    ap.add_argument("--model", required=True, help="an actor model (initial or refined)")
+    ap.add_argument("--frames", type=int, default=1000)
+    ap.add_argument("--rounds", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--window", type=int, default=150)
+    ap.add_argument("--out", default="build/bench/body")
+    ap.add_argument("--json")
+    a = ap.parse_args(argv)
+    seq = load_truth_points(a.truth)
+    res = {"capture": os.path.abspath(a.truth), "model": os.path.abspath(a.model), "threads": a.threads}
+    os.makedirs(a.out, exist_ok=True)
+
+    win = _cycled(seq, a.window)
+    for inp in ("lbs", "laplacian"):
+        t = time.time()
+        rep, _, _ = fill(a.model, win, a.out, inp, quiet=True, write_meshes=False, options={"threads": a.threads})
+        res[f"fill_{inp}_s"] = time.time() - t
+        res[f"fill_{inp}_inpaint_s"] = rep["inpaint_seconds"]
+        print(
+            f"bench: {inp} inpainter, one {a.window}-frame window of {rep['vertices']} vertices "
+            f"({rep['filled']} filled corner samples): {rep['inpaint_seconds']:.2f} s",
+            flush=True,
+        )
+    res["fill_laplacian_over_lbs"] = res["fill_laplacian_inpaint_s"] / max(res["fill_lbs_inpaint_s"], 1e-9)
+    print(f"bench: laplacian / lbs = {res['fill_laplacian_over_lbs']:.2f}", flush=True)
+
+    train = _cycled(seq, a.frames)
+    t = time.time()
+    rep = refine_model(
+        a.model,
+        train,
+        os.path.join(a.out, "actor-bench.json"),
+        {"max_rounds": a.rounds, "num_threads": a.threads, "min_relative_decrease": 0.0},
+        quiet=True,
+    )
+    s = time.time() - t
+    rounds = len(rep.get("rounds", []))
+    res.update(
+        {
+            "refine_frames": a.frames,
+            "refine_points": int(train.counts().sum()),
+            "refine_rounds": rounds,
+            "refine_s": s,
+            "refine_s_per_round": s / max(1, rounds),
+        }
+    )
+    print(
+        f"bench: refinement, {a.frames} frames ({res['refine_points']} points), {rounds} rounds: {s:.1f} s "
+        f"({res['refine_s_per_round']:.2f} s per round; 50 rounds ≈ {50 * res['refine_s_per_round'] / 60:.1f} min)",
+        flush=True,
+    )
+    if a.json:
+        _atomic_json(a.json, res)
+    else:
+        print(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
+
+__all__ = ["main", "np"]
