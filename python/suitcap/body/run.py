@@ -28,6 +28,7 @@ from .register import (
     RegisterOptions,
     RegistrationError,
     SequencePoints,
+    _load_topology,
     load_run_points,
     load_truth_points,
     register,
@@ -105,15 +106,7 @@ def load_points(run=None, truth=None, min_cameras: int = 2, noise_mm: float = 0.
 
 
 def _topology(path: str) -> dict:
-    try:
-        with open(path, encoding="utf-8") as f:
-            topo = json.load(f)
-    except (OSError, ValueError) as e:
-        raise BodyError(f"{path}: cannot read the suit topology ({e})") from None
-    for k in ("num_corners", "quads", "corner_panel"):
-        if k not in topo:
-            raise BodyError(f"{path}: {k}: missing (expected a suitcap.suit-topology file)")
-    return topo
+    return _load_topology(path)  # the same checks as the registration's (file and field named)
 
 
 def init_model(
