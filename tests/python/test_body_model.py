@@ -142,3 +142,20 @@ def test_pose_fit_to_the_truth_corners(tiny, models):
             part = body.fit_pose(m, sub, x[sub])
             all_err = np.sqrt(np.mean(np.sum((body.skin(m, part.translation, part.rotations) - x) ** 2, axis=1)))
             assert all_err < fit.rms_mm + 1.0, (name, f, all_err, fit.rms_mm)
+
+
+def test_joint_sets_cover_every_anny_bone_once():
+    from suitcap.studio import body as bodymod
+
+    labels = bodymod.template().bone_labels
+    for name, joints in body.JOINT_SETS.items():
+        owner = body.bone_groups(labels, joints)  # raises for a bone in two groups or in none
+        assert (owner >= 0).all(), name
+        names = [j[0] for j in joints]
+        assert all(j[1] is None or j[1] in names for j in joints), name
+    twist = {j[0]: j for j in body.JOINTS_18_TWIST}
+    assert len(twist) == 18
+    for side in "LR":
+        assert twist[f"forearm.{side}"][1] == f"lowerarm.{side}"
+        assert twist[f"hand.{side}"][1] == f"forearm.{side}"
+        assert twist[f"lowerarm.{side}"][3] == [f"lowerarm01.{side}"]

@@ -6,7 +6,15 @@ The C++ module ``modules/body`` (skinning, Ceres pose fit, cotangent Laplacian, 
 filling) and the ``lbs`` / ``laplacian`` inpainter plugins read the same file.
 """
 
-from .anny_init import JOINTS_16, JOINTS_16_THREE_SPINE, bone_groups, model_from_anny, model_from_corners
+from .anny_init import (
+    JOINT_SETS,
+    JOINTS_16,
+    JOINTS_16_THREE_SPINE,
+    JOINTS_18_TWIST,
+    bone_groups,
+    model_from_anny,
+    model_from_corners,
+)
 from .model import (
     ActorModel,
     ActorModelError,
@@ -24,6 +32,8 @@ from .model import (
 __all__ = [
     "JOINTS_16",
     "JOINTS_16_THREE_SPINE",
+    "JOINTS_18_TWIST",
+    "JOINT_SETS",
     "ActorModel",
     "ActorModelError",
     "PoseFit",

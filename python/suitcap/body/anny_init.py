@@ -25,7 +25,15 @@ import numpy as np
 
 from .model import ActorModel, write_model
 
-__all__ = ["JOINTS_16", "JOINTS_16_THREE_SPINE", "bone_groups", "model_from_anny", "model_from_corners"]
+__all__ = [
+    "JOINTS_16",
+    "JOINTS_16_THREE_SPINE",
+    "JOINTS_18_TWIST",
+    "JOINT_SETS",
+    "bone_groups",
+    "model_from_anny",
+    "model_from_corners",
+]
 
 # (joint, parent, bone whose head is the joint's rest position, bones or bone-name patterns merged into it).
 # A pattern "finger*.L" matches every anny bone with that prefix and side.
@@ -72,6 +80,29 @@ JOINTS_16_THREE_SPINE = [
     ("lowerleg.R", "upperleg.R", "lowerleg01.R", ["lowerleg01.R", "lowerleg02.R"]),
     ("foot.R", "lowerleg.R", "foot.R", ["foot.R", "toe*.R"]),
 ]
+
+
+def _with_forearm_twist(joints):
+    out = []
+    for name, parent, head, bones in joints:
+        side = name[-1]
+        if name.startswith("lowerarm"):
+            out.append((name, parent, head, [f"lowerarm01.{side}"]))
+            out.append((f"forearm.{side}", name, f"lowerarm02.{side}", [f"lowerarm02.{side}"]))
+        elif name.startswith("hand"):
+            out.append((name, f"forearm.{side}", head, bones))
+        else:
+            out.append((name, parent, head, bones))
+    return out
+
+
+# JOINTS_16 plus a forearm twist joint per arm (anny's lowerarm02): 18 joints. anny twists the forearm over two
+# bones; with one, the twist of the yoga poses is left to the displacements and the hidden side of a sleeve does
+# not interpolate well (docs/body.md "Measured on studio sequences": sleeve p95 21 -> 11 mm on the left arm).
+JOINTS_18_TWIST = _with_forearm_twist(JOINTS_16)
+
+# The joint sets by name (``suitcap body init --joints``).
+JOINT_SETS = {"16": JOINTS_16, "16-three-spine": JOINTS_16_THREE_SPINE, "18-twist": JOINTS_18_TWIST}
 
 
 def _matches(pattern: str, bone: str) -> bool:

@@ -38,6 +38,15 @@ def _points_args(p: argparse.ArgumentParser, what: str = "") -> None:
     p.add_argument(f"--{what}frames", dest=f"{what.replace('-', '_')}frames", help="frames to use: A:B or a,b,c")
 
 
+def _joints_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--joints",
+        default="16",
+        choices=["16", "16-three-spine", "18-twist"],
+        help="the model's joints: the paper's 16 (default), or 16 plus a forearm twist joint per arm",
+    )
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="body_command", metavar="STEP", required=True)
 
@@ -50,6 +59,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     _points_args(sp)
     sp.add_argument("--topology", required=True, help="the suit's suit/topology.json")
     sp.add_argument("--out", required=True, help="the initial actor model (JSON) to write")
+    _joints_arg(sp)
     common(sp)
 
     sp = sub.add_parser("refine", help="refine the model on a training sequence (L_A, eq. 5-7)")
@@ -90,6 +100,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sp.add_argument("--cameras", default="")
     sp.add_argument("--picture-frames", default="")
     sp.add_argument("--overwrite", action="store_true", help="redo every step")
+    _joints_arg(sp)
     common(sp)
 
     sp = sub.add_parser("eval", help="score models and filled corners against a studio capture's truth")
@@ -146,7 +157,7 @@ def run(a) -> int:
 
     try:
         if a.body_command == "init":
-            init_model(_load(a), a.topology, a.out, quiet=a.quiet)
+            init_model(_load(a), a.topology, a.out, quiet=a.quiet, joints=a.joints)
         elif a.body_command == "refine":
             rep = refine_model(
                 a.model,
@@ -181,7 +192,7 @@ def run(a) -> int:
             refined = os.path.join(a.out, "actor.json")
             summary = {"format": "suitcap.body-summary", "version": 1}
             if a.overwrite or not os.path.exists(init):
-                _, summary["init"] = init_model(train, a.topology, init, quiet=a.quiet)
+                _, summary["init"] = init_model(train, a.topology, init, quiet=a.quiet, joints=a.joints)
             if a.overwrite or not os.path.exists(refined):
                 summary["refine"] = refine_model(
                     init, train, refined, {"max_rounds": a.rounds, "num_threads": a.threads}, quiet=a.quiet

@@ -382,7 +382,7 @@ def _fit(anny: _Anny, p: dict, pts, face, bary, steps, opt, free_phenotype: bool
         loss = (t.sqrt(d2 + c2) - opt.huber_mm).mean() + opt.pose_prior * (p["bone_rotvec"] ** 2).sum() / len(pts)
         loss.backward()
         adam.step()
-        loss_v = float(loss)
+        loss_v = float(loss.detach())
         rms = float(t.sqrt(d2.mean()))
         if progress is not None and (s % 20 == 0 or s == steps - 1):
             progress(s, steps, rms)

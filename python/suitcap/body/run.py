@@ -116,20 +116,24 @@ def init_model(
     suit_name: str = "",
     quiet=False,
     options: RegisterOptions | None = None,
+    joints: str = "16",
 ):
     """Registration + the completed rest mesh → the initial model file ``out``; returns (model, report).
 
     The model's vertices 0 .. N−1 are the suit's corners; vertices N .. N+E−1 are added on anny's surface where the
     suit has no corners (seams, the zipper, the panels' uncoded margins), so that the rest mesh is closed
-    (:func:`.rest_mesh.complete_rest_mesh`)."""
+    (:func:`.rest_mesh.complete_rest_mesh`). ``joints``: a name of ``anny_init.JOINT_SETS``."""
     from suitcap.studio import body as bodymod
     from suitcap.studio import suitgen
 
-    from .anny_init import model_from_corners
+    from .anny_init import JOINT_SETS, model_from_corners
     from .rest_mesh import complete_rest_mesh
 
+    if joints not in JOINT_SETS:
+        raise BodyError(f"joints: unknown joint set {joints!r} (known: {', '.join(JOINT_SETS)})")
+    jset = JOINT_SETS[joints]
     topo = _topology(topology_path)
-    reg = register(points, topo, options, progress=None if quiet else (lambda m: _log(m)))
+    reg = register(points, topo, options, joints=jset, progress=None if quiet else (lambda m: _log(m)))
     tm = bodymod.template()
     rest_v, _ = bodymod.rest_mesh(reg.phenotype)
     _, panel_of_face = suitgen.make_panels(tm)
@@ -142,6 +146,7 @@ def init_model(
         reg.phenotype,
         topo,
         suit_name=suit_name,
+        joints=jset,
         provenance={
             "builder": "suitcap.body.register",
             "f_init": reg.f_init,
