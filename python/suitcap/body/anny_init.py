@@ -10,10 +10,11 @@ barycentric coordinates (``suit.json`` corners' ``face`` / ``bary``). Given a ph
   into 16 joints (:data:`JOINTS_16`: head and neck go to the chest, toes to the feet, fingers and palms to the
   hands, the lower spine to the pelvis, the shoulder helper bones to the upper arms);
 * joints J⁰: the rest positions of anny's bone heads (the first bone of each group unless named);
-* quads: every full square of ``suit/topology.json`` (seams are open: each panel is its own mesh component).
+* quads: every full square of ``suit/topology.json``.
 
-Registration to a *measured* frame (non-rigid ICP from the suit's panel correspondences, with the phenotype
-unknown) is the next step and will produce Ṽ⁰ and the phenotype this function then takes.
+:func:`model_from_anny` takes the corners' ``face`` / ``bary`` from a studio suit and a given phenotype (tests,
+experiments); :func:`model_from_corners` takes them from a registration to measured points
+(:mod:`suitcap.body.register`, phenotype unknown), which also closes the rest mesh with added vertices.
 """
 
 from __future__ import annotations
