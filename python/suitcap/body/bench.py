@@ -16,8 +16,6 @@ import json
 import os
 import time
 
-import numpy as np
-
 from .register import SequencePoints, load_truth_points
 from .run import _atomic_json, fill, refine_model
 
@@ -91,6 +89,3 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
-
-
-__all__ = ["main", "np"]

@@ -7,8 +7,6 @@ import json
 import os
 import sys
 
-import numpy as np
-
 HELP = "actor body model and complete meshes: register, refine, fill holes (paper §5)"
 
 
@@ -130,7 +128,7 @@ def _load(a, prefix=""):
     )
 
 
-def _pictures(a, model_path, pts, xyz, state, out):
+def _pictures(a, model_path, pts, xyz, out):
     from .pictures import draw_observed_mesh, draw_over_images
 
     frames = [int(x) for x in a.picture_frames.split(",") if x.strip()] or [pts.frames[0]]
@@ -177,8 +175,8 @@ def run(a) -> int:
             )
         elif a.body_command == "fill":
             pts = _load(a)
-            rep, xyz, state = fill(a.model, pts, a.out, a.inpainter, a.fps, quiet=a.quiet)
-            rep["pictures"] = _pictures(a, a.model, pts, xyz, state, a.out)
+            rep, xyz, _ = fill(a.model, pts, a.out, a.inpainter, a.fps, quiet=a.quiet)
+            rep["pictures"] = _pictures(a, a.model, pts, xyz, a.out)
             from .run import _atomic_json
 
             _atomic_json(os.path.join(a.out, "body.json"), rep)
@@ -197,11 +195,11 @@ def run(a) -> int:
                 summary["refine"] = refine_model(
                     init, train, refined, {"max_rounds": a.rounds, "num_threads": a.threads}, quiet=a.quiet
                 )
-            summary["fill"], xyz, state = fill(refined, pts, a.out, "laplacian", a.fps, quiet=a.quiet)
+            summary["fill"], xyz, _ = fill(refined, pts, a.out, "laplacian", a.fps, quiet=a.quiet)
             summary["fit_error_mm"] = {
                 n: fit_error(m, pts)["rms_mm"] for n, m in (("initial", init), ("refined", refined))
             }
-            summary["pictures"] = _pictures(a, refined, pts, xyz, state, a.out)
+            summary["pictures"] = _pictures(a, refined, pts, xyz, a.out)
             summary["outputs"] = {
                 "meshes": "meshes/{frame:06d}.ply",
                 "c3d": "trajectories.c3d",
@@ -237,4 +235,4 @@ def run(a) -> int:
     return 0
 
 
-__all__ = ["HELP", "add_arguments", "run", "np"]
+__all__ = ["HELP", "add_arguments", "run"]

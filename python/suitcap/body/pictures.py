@@ -90,7 +90,7 @@ def draw_observed_mesh(model, ids, xyz_observed, xyz_complete, path: str) -> str
     return path
 
 
-def draw_over_images(model, xyz, capture: str, frame: int, cameras, out_dir: str, observed=None) -> list[str]:
+def draw_over_images(model, xyz, capture: str, frame: int, cameras, out_dir: str) -> list[str]:
     """Fig. 14 style: the mesh's edges projected into the images of ``cameras`` (default: two opposite ones)."""
     import cv2
 

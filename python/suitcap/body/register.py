@@ -66,12 +66,6 @@ class SequencePoints:
     def __len__(self) -> int:
         return len(self.frames)
 
-    def subset(self, sel) -> SequencePoints:
-        sel = list(sel)
-        return SequencePoints(
-            [self.frames[i] for i in sel], [self.ids[i] for i in sel], [self.xyz[i] for i in sel], self.source
-        )
-
     def counts(self) -> np.ndarray:
         return np.array([len(i) for i in self.ids])
 
@@ -217,25 +211,34 @@ class _Anny:
         eye = t.eye(3, dtype=rv.dtype).expand(K.shape)
         return eye + t.sin(th) * K + (1 - t.cos(th)) * (K @ K)
 
-    def vertices(self, p, posed: bool = True):
-        """(V, 3) mm in the studio world: posed by p, or the fitted phenotype's rest mesh (feet on the floor)."""
+    def _forward(self, p, posed: bool):
+        """anny's output for p's phenotype, its joint bones posed (or all at rest)."""
         t = self.torch
         from suitcap.studio.body import PHENOTYPE_KEYS
 
         ph = t.sigmoid(p["phenotype_logit"])
         kw = {k: ph[i : i + 1] for i, k in enumerate(PHENOTYPE_KEYS)}
-        nb = len(self.labels)
-        pose = t.eye(4, dtype=t.float64).repeat(1, nb, 1, 1)
+        pose = t.eye(4, dtype=t.float64).repeat(1, len(self.labels), 1, 1)
         if posed:
-            pose = pose.clone()
             pose[0, self.bones, :3, :3] = self._rot(p["bone_rotvec"])
-        out = self.model(pose_parameters=pose, phenotype_kwargs=kw)
+        return self.model(pose_parameters=pose, phenotype_kwargs=kw)
+
+    def vertices(self, p, posed: bool = True):
+        """(V, 3) mm in the studio world: posed by p, or the fitted phenotype's rest mesh (feet on the floor)."""
+        t = self.torch
+        out = self._forward(p, posed)
         v = out["vertices"][0]
         if not posed:
             return 1000.0 * (v - t.stack([t.zeros((), dtype=v.dtype), t.zeros((), dtype=v.dtype), v[:, 2].min()]))
         head = out["bone_poses"][0, 0, :3, 3]
         r = self._rot(p["root_rotvec"])
         return 1000.0 * ((v - head) @ r.T + head) + p["translation"]
+
+    def rest_root_and_lift(self, p) -> tuple[np.ndarray, float]:
+        """The root joint (anny metres) and the lift that puts the feet on the floor (mm) of p's rest mesh."""
+        with self.torch.no_grad():
+            out = self._forward(p, posed=False)
+        return out["bone_poses"][0, 0, :3, 3].numpy(), -1000.0 * float(out["vertices"][0, :, 2].min())
 
 
 def _kabsch(src: np.ndarray, dst: np.ndarray, w=None):
@@ -269,10 +272,6 @@ class Registration:
     source_frame: np.ndarray  # (N,) frame whose point registered the corner, -1 = seen in no frame (interpolated)
     f_init: int
     report: dict = field(default_factory=dict)
-
-    @property
-    def unobserved(self) -> int:
-        return int((self.source_frame < 0).sum())
 
 
 @dataclass
@@ -474,10 +473,11 @@ def register(seq: SequencePoints, topology, opt: RegisterOptions | None = None, 
         r, tr = _kabsch(src, dst, w)
         pairs = len(src)
     # posed = 1000 (R (v − h) + h) + t (v in anny metres) reproduces r·rest + tr for R = r, rest = 1000 v + L e_z
-    hm = 1000.0 * _root_head(anny, p)
+    head, lift = anny.rest_root_and_lift(p)
+    hm = 1000.0 * head
     with anny.torch.no_grad():
         p["root_rotvec"][:] = anny.torch.as_tensor(_rotvec(r))
-        p["translation"][:] = anny.torch.as_tensor(tr + r @ np.array([0.0, 0.0, _lift(anny, p)]) + r @ hm - hm)
+        p["translation"][:] = anny.torch.as_tensor(tr + r @ np.array([0.0, 0.0, lift]) + r @ hm - hm)
     log(f"register: rigid start from {pairs} panel-slab correspondences")
     # panel-restricted non-rigid ICP (step 3)
 
@@ -557,30 +557,6 @@ def register(seq: SequencePoints, topology, opt: RegisterOptions | None = None, 
         "seconds": time.time() - t0,
     }
     return Registration(phen, faces, bary, src_frame, int(seq.frames[k0]), rep)
-
-
-def _root_head(anny: _Anny, p) -> np.ndarray:
-    t = anny.torch
-    from suitcap.studio.body import PHENOTYPE_KEYS
-
-    with t.no_grad():
-        ph = t.sigmoid(p["phenotype_logit"])
-        kw = {k: ph[i : i + 1] for i, k in enumerate(PHENOTYPE_KEYS)}
-        eye = t.eye(4, dtype=t.float64).repeat(1, len(anny.labels), 1, 1)
-        out = anny.model(pose_parameters=eye, phenotype_kwargs=kw)
-    return out["bone_poses"][0, 0, :3, 3].numpy()
-
-
-def _lift(anny: _Anny, p) -> float:
-    t = anny.torch
-    from suitcap.studio.body import PHENOTYPE_KEYS
-
-    with t.no_grad():
-        ph = t.sigmoid(p["phenotype_logit"])
-        kw = {k: ph[i : i + 1] for i, k in enumerate(PHENOTYPE_KEYS)}
-        eye = t.eye(4, dtype=t.float64).repeat(1, len(anny.labels), 1, 1)
-        v = anny.model(pose_parameters=eye, phenotype_kwargs=kw)["vertices"][0]
-    return -1000.0 * float(v[:, 2].min())
 
 
 def _interpolate_unseen(anny, rest, topo, corner_panel, faces, bary, neighbours: int = 12):

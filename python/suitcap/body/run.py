@@ -34,7 +34,17 @@ from .register import (
     register,
 )
 
-__all__ = ["BodyError", "fill", "init_model", "refine_model", "write_ply"]
+__all__ = [
+    "BodyError",
+    "RegistrationError",
+    "fill",
+    "fit_error",
+    "init_model",
+    "load_points",
+    "read_ply_faces",
+    "refine_model",
+    "write_ply",
+]
 
 
 class BodyError(ValueError):
@@ -326,6 +336,3 @@ def fill(
         quiet,
     )
     return rep, xyz, state
-
-
-__all__ += ["fit_error", "load_points", "read_ply_faces", "RegistrationError"]
