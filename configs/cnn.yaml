@@ -21,10 +21,20 @@ quad_classifier:
   max_other: 0.5
   half_turn: true
   max_flipped: 0.5
-  min_code_confidence: 0.9
+  # Reads down to 0.3 and the valid squares RecogNet cannot read (report_unread) go to the labeling
+  # stage, which keeps only what the suit's topology confirms (docs/cnn.md "Labeling by topology").
+  min_code_confidence: 0.3
+  report_unread: true
   batch: 64  # smaller network calls stay in cache (docs/cnn.md)
   threads: 1
 labeling:
+  # A read labels when another read agrees with it at a shared corner, or when it is >= 0.95 sure, or
+  # when the labels around it confirm it; unread squares are labeled from their labeled corners (one is enough when the
+  # rejector's orientation agrees up to a half turn).
+  seed_confidence: 0.3
+  solo_confidence: 0.95
+  infer_unread: true
+  min_support: 1
   require_two_quads: false
 triangulator:
   plugin: ransac

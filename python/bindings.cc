@@ -42,6 +42,7 @@ py::dict ImageResultToDict(const ImageResult& r) {
     d["code"] = q.code;
     d["corners"] = q.corners;
     d["confidence"] = q.confidence;
+    d["source"] = QuadSourceName(q.source);
     quads.append(d);
   }
   py::dict out;

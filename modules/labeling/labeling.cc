@@ -13,43 +13,139 @@ bool LabelingOptions::Check(std::string* error) const {
     *error = "'min_confidence': must be in [0, 1]";
     return false;
   }
+  if (!(seed_confidence >= 0 && seed_confidence <= 1)) {
+    *error = "'seed_confidence': must be in [0, 1]";
+    return false;
+  }
+  if (!(solo_confidence >= 0 && solo_confidence <= 1)) {
+    *error = "'solo_confidence': must be in [0, 1]";
+    return false;
+  }
+  if (min_support < 1 || min_support > 4) {
+    *error = "'min_support': must be in [1, 4]";
+    return false;
+  }
   return true;
 }
 
 OptionBinder<LabelingOptions> LabelingOptions::Binder() {
   OptionBinder<LabelingOptions> b;
   b.Add("min_confidence", &LabelingOptions::min_confidence,
-        "least classifier confidence for a quad to label corners")
+        "least classifier confidence for a quad to be considered at all")
+      .Add("seed_confidence", &LabelingOptions::seed_confidence,
+           "reads below this label only when a labeled neighbour confirms them (0: all reads label)")
+      .Add("solo_confidence", &LabelingOptions::solo_confidence,
+           "seeds below this confidence must agree with another read at a shared corner (0: off)")
+      .Add("infer_unread", &LabelingOptions::infer_unread,
+           "label valid squares the classifier could not read from their labeled corners")
+      .Add("min_support", &LabelingOptions::min_support,
+           "labeled corners that must agree on an unread square's code and orientation (1-4; with one, "
+           "the classifier's orientation must agree up to a half turn)")
       .Add("require_two_quads", &LabelingOptions::require_two_quads,
            "keep only labels confirmed by both codes next to a corner");
   return b;
 }
 
+const char* QuadSourceName(QuadSource s) {
+  switch (s) {
+    case QuadSource::kRead:
+      return "read";
+    case QuadSource::kConfirmed:
+      return "confirmed";
+    case QuadSource::kInferred:
+      return "inferred";
+  }
+  return "?";
+}
+
+namespace {
+
+// A quad waiting for the topology: a weak read (code known) or an unread square.
+// A read the labels contradict may still be a valid square that RecogNet
+// misread: it goes on as an unread one.
+struct Pending {
+  const QuadResult* result;
+  bool read;
+  bool alive = true;
+  bool taken = false;
+  bool was_read;
+};
+
+struct Proposal {
+  size_t pending;
+  AcceptedQuad quad;
+  std::array<int, 4> ids;
+  bool single_corner = false;  // an unread square named by one labeled corner
+};
+
+}  // namespace
+
 LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 4>>& candidates,
                             const std::vector<QuadResult>& accepted, const LabelingOptions& options) {
   LabelingResult out;
   std::map<std::string, std::vector<AcceptedQuad>> by_code;
+  std::vector<Pending> pending;
+  auto corners_of = [&](int candidate, int orientation) {
+    std::array<int, 4> c;
+    for (int i = 0; i < 4; ++i) c[i] = candidates[candidate][(orientation + i) % 4];
+    return c;
+  };
+  // Detection -> (code, id) of every read that would label it, for the seeds'
+  // agreement check.
+  std::map<int, std::vector<std::pair<std::string, int>>> reads_at;
+  if (options.solo_confidence > 0) {
+    for (const QuadResult& r : accepted) {
+      if (r.code.empty() || r.confidence < options.min_confidence || suit.CodeIndex(r.code) < 0) continue;
+      if (r.candidate < 0 || r.candidate >= static_cast<int>(candidates.size())) continue;
+      for (int i = 0; i < 4; ++i)
+        reads_at[candidates[r.candidate][(r.orientation + i) % 4]].emplace_back(r.code,
+                                                                                suit.Label(r.code, i));
+    }
+  }
+  auto agrees_with_another_read = [&](const std::string& code, const std::array<int, 4>& dets) {
+    for (int i = 0; i < 4; ++i) {
+      const int id = suit.Label(code, i);
+      for (const auto& [other, other_id] : reads_at[dets[i]])
+        if (other != code && other_id == id) return true;
+    }
+    return false;
+  };
   for (const QuadResult& r : accepted) {
     SUITCAP_CHECK(r.candidate >= 0 && r.candidate < static_cast<int>(candidates.size()))
         << "quad result refers to candidate " << r.candidate;
     if (r.confidence < options.min_confidence) continue;
+    if (r.code.empty()) {
+      if (options.infer_unread) pending.push_back({&r, false, true, false, false});
+      continue;
+    }
     if (suit.CodeIndex(r.code) < 0) {
       ++out.counts.unknown_code;
+      continue;
+    }
+    if (r.confidence < options.seed_confidence) {
+      pending.push_back({&r, true, true, false, true});
       continue;
     }
     AcceptedQuad q;
     q.code = r.code;
     q.confidence = r.confidence;
     q.candidate = r.candidate;
-    for (int i = 0; i < 4; ++i) q.corners[i] = candidates[r.candidate][(r.orientation + i) % 4];
+    q.corners = corners_of(r.candidate, r.orientation);
+    if (r.confidence < options.solo_confidence && !agrees_with_another_read(r.code, q.corners)) {
+      pending.push_back({&r, true, true, false, true});  // may still be confirmed by the labels
+      continue;
+    }
     by_code[r.code].push_back(q);
   }
 
-  // detection -> ids claimed, id -> detections claiming, and support counts.
+  // 1. The seeds: detection -> ids claimed, id -> detections claiming, and
+  //    support counts; codes read twice are dropped and banned.
+  std::set<std::string> used_codes;
   std::map<int, std::set<int>> ids_of_detection;
   std::map<int, std::set<int>> detections_of_id;
   std::map<std::pair<int, int>, int> support;
   for (auto& [code, quads] : by_code) {
+    used_codes.insert(code);
     if (quads.size() > 1) {
       out.counts.duplicate_code += static_cast<int>(quads.size());
       continue;
@@ -63,20 +159,161 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
     }
     out.quads.push_back(q);
   }
+  std::map<int, int> id_of;   // consistent labels: detection -> id
+  std::map<int, int> det_of;  // ... and id -> detection
+  std::set<int> blocked_detections, blocked_ids;
+  for (const auto& [id, dets] : detections_of_id) {
+    if (dets.size() > 1) {
+      ++out.counts.conflicting_id;
+      blocked_ids.insert(id);
+    }
+  }
   for (const auto& [det, ids] : ids_of_detection) {
     if (ids.size() > 1) {
       ++out.counts.conflicting_detection;
+      blocked_detections.insert(det);
       continue;
     }
     const int id = *ids.begin();
-    if (detections_of_id[id].size() > 1) continue;
+    if (blocked_ids.count(id)) continue;
+    id_of[det] = id;
+    det_of[id] = det;
+  }
+
+  // 2. Spread through the topology: confirmed reads and inferred squares.
+  std::vector<std::vector<std::pair<int, int>>> squares_at;  // id -> (code index, i_q)
+  if (!pending.empty()) {
+    squares_at.resize(suit.num_corners());
+    for (size_t c = 0; c < suit.codes().size(); ++c)
+      for (int i = 0; i < 4; ++i) squares_at[suit.codes()[c].corners[i]].emplace_back(static_cast<int>(c), i);
+  }
+  // 0: consistent with the labels so far, n = how many corners they share; -1: contradicts them.
+  auto agreement = [&](const std::array<int, 4>& dets, const std::array<int, 4>& ids) {
+    int n = 0;
+    for (int i = 0; i < 4; ++i) {
+      if (blocked_detections.count(dets[i]) || blocked_ids.count(ids[i])) return -1;
+      const auto a = id_of.find(dets[i]);
+      const auto b = det_of.find(ids[i]);
+      if ((a != id_of.end() && a->second != ids[i]) || (b != det_of.end() && b->second != dets[i])) return -1;
+      if (a != id_of.end()) ++n;
+    }
+    return n;
+  };
+  // Detections labeled by a square that a single corner named: they may name
+  // squares only together with another corner, so one wrong label cannot run
+  // on through a chain of unread squares.
+  std::set<int> single_corner_labels;
+  for (bool changed = !pending.empty(); changed;) {
+    changed = false;
+    std::vector<Proposal> round;
+    for (size_t k = 0; k < pending.size(); ++k) {
+      Pending& p = pending[k];
+      if (!p.alive) continue;
+      const QuadResult& r = *p.result;
+      Proposal prop{k, {}, {}};
+      prop.quad.candidate = r.candidate;
+      prop.quad.confidence = r.confidence;
+      if (p.read) {
+        if (used_codes.count(r.code)) {
+          p.read = false;  // another square holds the code: try it as unread next round
+          changed = true;
+          continue;
+        }
+        prop.quad.code = r.code;
+        prop.quad.corners = corners_of(r.candidate, r.orientation);
+        prop.quad.source = QuadSource::kConfirmed;
+      } else {
+        // Each labeled corner votes for the squares (other than those already
+        // labeled) that hold its id, in the orientation that puts it there.
+        std::map<std::pair<int, int>, std::pair<int, int>> votes;  // (code index, orientation) -> (all, firm)
+        for (int c = 0; c < 4; ++c) {
+          const int det = candidates[r.candidate][c];
+          const auto a = id_of.find(det);
+          if (a == id_of.end()) continue;
+          for (const auto& [code, i] : squares_at[a->second]) {
+            if (used_codes.count(suit.codes()[code].code)) continue;
+            auto& v = votes[{code, (c - i + 4) % 4}];
+            ++v.first;
+            v.second += !single_corner_labels.count(det);
+          }
+        }
+        int winners = 0;
+        std::pair<int, int> best{-1, -1};
+        for (const auto& [h, n] : votes) {
+          // A single corner names the square and its orientation; then the
+          // classifier's orientation must agree with it up to a half turn, and
+          // the corner's own label must not come from a single corner.
+          if (n.first >= options.min_support &&
+              (n.first >= 2 || (n.second == 1 && (h.second - r.orientation) % 2 == 0))) {
+            ++winners;
+            best = h;
+            prop.single_corner = n.first == 1;
+          }
+        }
+        if (winners == 0) continue;
+        if (winners > 1) {
+          p.alive = false;
+          continue;
+        }
+        prop.quad.code = suit.codes()[best.first].code;
+        prop.quad.corners = corners_of(r.candidate, best.second);
+        prop.quad.source = QuadSource::kInferred;
+      }
+      for (int i = 0; i < 4; ++i) prop.ids[i] = suit.Label(prop.quad.code, i);
+      const int agree = agreement(prop.quad.corners, prop.ids);
+      if (agree < 0) {
+        if (p.read && options.infer_unread) {
+          p.read = false;
+          changed = true;
+        } else {
+          p.alive = false;
+        }
+      } else if (agree >= (p.read ? 1 : options.min_support)) {
+        round.push_back(prop);
+      }
+    }
+    // Proposals of one round that disagree with each other are all dropped.
+    std::map<int, std::set<int>> round_ids;
+    std::map<int, std::set<int>> round_dets;
+    std::map<std::string, int> round_codes;
+    for (const Proposal& prop : round) {
+      ++round_codes[prop.quad.code];
+      for (int i = 0; i < 4; ++i) {
+        round_ids[prop.quad.corners[i]].insert(prop.ids[i]);
+        round_dets[prop.ids[i]].insert(prop.quad.corners[i]);
+      }
+    }
+    for (const Proposal& prop : round) {
+      Pending& p = pending[prop.pending];
+      p.alive = false;
+      bool clash = round_codes[prop.quad.code] > 1;
+      for (int i = 0; i < 4 && !clash; ++i)
+        clash = round_ids[prop.quad.corners[i]].size() > 1 || round_dets[prop.ids[i]].size() > 1;
+      if (clash) continue;
+      p.taken = true;
+      used_codes.insert(prop.quad.code);
+      for (int i = 0; i < 4; ++i) {
+        if (prop.single_corner && !id_of.count(prop.quad.corners[i]))
+          single_corner_labels.insert(prop.quad.corners[i]);
+        id_of[prop.quad.corners[i]] = prop.ids[i];
+        det_of[prop.ids[i]] = prop.quad.corners[i];
+        ++support[{prop.quad.corners[i], prop.ids[i]}];
+      }
+      ++(p.read ? out.counts.confirmed_reads : out.counts.inferred_squares);
+      out.quads.push_back(prop.quad);
+      changed = true;
+    }
+  }
+  for (const Pending& p : pending) {
+    out.counts.unconfirmed_reads += p.was_read && !p.taken;
+    out.counts.misread_squares += p.was_read && p.taken && !p.read;
+  }
+
+  for (const auto& [det, id] : id_of) {
     const int s = support[{det, id}];
     if (s >= 2) ++out.counts.confirmed;
     if (options.require_two_quads && s < 2) continue;
     out.labels.emplace_back(det, id);
-  }
-  for (const auto& [id, dets] : detections_of_id) {
-    if (dets.size() > 1) ++out.counts.conflicting_id;
   }
   std::sort(out.labels.begin(), out.labels.end());
   std::sort(out.quads.begin(), out.quads.end(),

@@ -9,6 +9,27 @@
 //   * the same code read on two different quads: all of them are dropped;
 //   * a detection given two different ids: the detection is left unlabeled;
 //   * an id given to two different detections: the id is left unused.
+//
+// Beyond the paper, the same check also *adds* labels (docs/cnn.md, "Labeling by topology").
+// In a checkerboard every corner between two white squares belongs to both,
+// so the suit's topology predicts, for a labeled corner, which code square
+// sits diagonally across it and in which orientation:
+//   * a read below `seed_confidence` labels only when it is *confirmed*: a
+//     corner it shares with an already labeled detection gets the same id
+//     from both (a misread code or a wrong orientation cannot give the
+//     neighbour's id at the shared corner), and none of its ids conflicts;
+//   * a valid square whose code was not read (the classifier reports it with
+//     an empty code) is *inferred*: at least `min_support` of its corners are
+//     labeled and all of them name the same code square and orientation (one
+//     labeled corner names both; then the classifier's orientation must agree
+//     up to a half turn, and that corner's label must not itself come from a
+//     square named by a single corner, so one wrong label cannot run on
+//     through a chain of unread squares). An unsure read that the labels contradict (a
+//     misread) or whose code another square holds goes on as an unread square.
+// A seed below `solo_confidence` must itself agree with another read at a
+// shared corner (two misreads never agree). Both repeat until nothing changes, so labels spread from the
+// confident reads across an image. Quads accepted in the same round that disagree with each other are all
+// dropped.
 #pragma once
 
 #include <array>
@@ -23,8 +44,20 @@
 namespace suitcap {
 
 struct LabelingOptions {
-  // Minimum classifier confidence for a quad to label its corners.
+  // Minimum classifier confidence for a quad to be considered at all.
   double min_confidence = 0.0;
+  // Reads at or above this confidence label on their own (seeds); reads below
+  // it only when the topology confirms them. 0: every read is a seed (the paper).
+  double seed_confidence = 0.0;
+  // Seeds below this confidence must also agree with another read: one that
+  // gives a shared detection the same id (1: every seed needs a partner; 0: off).
+  double solo_confidence = 0.0;
+  // Label valid squares the classifier could not read (empty code) from the
+  // labels of their corners.
+  bool infer_unread = true;
+  // Labeled corners that must agree on an unread square's code and
+  // orientation; with 1, the classifier's orientation must agree up to a half turn.
+  int min_support = 2;
   // Keep only labels confirmed by two quads (both codes next to the corner
   // read and agreeing). Off by default: the paper keeps single-quad labels and
   // relies on the triangulator's outlier filter.
@@ -34,11 +67,16 @@ struct LabelingOptions {
   static OptionBinder<LabelingOptions> Binder();
 };
 
+// How a quad came to label its corners.
+enum class QuadSource { kRead, kConfirmed, kInferred };
+const char* QuadSourceName(QuadSource s);
+
 struct AcceptedQuad {
   std::string code;
   std::array<int, 4> corners;  // detection indices, clockwise from the code's top-left
   double confidence = 0;
   int candidate = -1;
+  QuadSource source = QuadSource::kRead;
 };
 
 struct LabelingCounts {
@@ -47,6 +85,10 @@ struct LabelingCounts {
   int conflicting_detection = 0;  // detections with disagreeing labels
   int conflicting_id = 0;         // ids claimed by several detections
   int confirmed = 0;              // labels given by two agreeing quads
+  int confirmed_reads = 0;        // reads below seed_confidence the topology confirmed
+  int unconfirmed_reads = 0;      // ... and those that labeled nothing
+  int inferred_squares = 0;       // unread squares labeled from their corners (misread ones included)
+  int misread_squares = 0;        // ... of them, squares whose unsure read the labels contradicted
 };
 
 struct LabelingResult {

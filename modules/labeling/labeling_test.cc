@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <string>
 #include <utility>
 #include <vector>
@@ -173,6 +174,289 @@ TEST(Labeling, BadCandidateIndexIsAnError) {
   EXPECT_TRUE(LabelCorners(suit, kCandidates, {}, {}).labels.empty());
 }
 
+// A 3×3 checkerboard of white squares with codes, as on a suit: white
+// square (r, c) for r + c even, corners on a 4×4 grid, id = 4 y + x. Each
+// inner corner is shared by two diagonal white squares. The image shows the
+// grid with detection index = corner id + 100 (so a detection is never
+// mistaken for an id).
+//
+//   0 ---- 1      2 ---- 3          codes: (0,0) AB  (0,2) CD
+//   |  AB  |      |  CD  |                 (1,1) EF
+//   4 ---- 5 ---- 6 ---- 7                 (2,0) BA  (2,2) DC
+//          |  EF  |
+//   8 ---- 9 ----10 ----11
+//   |  BA  |      |  DC  |
+//  12 ----13     14 ----15
+Suit GridSuit() {
+  return Suit::FromJson(R"({
+    "format": "suitcap.suit", "version": 1, "name": "grid",
+    "alphabet": "ABCDEF", "num_corners": 16,
+    "codes": [ {"code": "AB", "corners": [0, 1, 5, 4]},
+               {"code": "CD", "corners": [2, 3, 7, 6]},
+               {"code": "EF", "corners": [5, 6, 10, 9]},
+               {"code": "BA", "corners": [8, 9, 13, 12]},
+               {"code": "DC", "corners": [10, 11, 15, 14]} ] })",
+                        "grid-suit");
+}
+
+// Candidate k of the image is square k of the suit, its corners starting at
+// the code's corner `start[k]` (the generator does not know the upright).
+std::vector<std::array<int, 4>> GridCandidates() {
+  const int sq[5][4] = {{0, 1, 5, 4}, {2, 3, 7, 6}, {5, 6, 10, 9}, {8, 9, 13, 12}, {10, 11, 15, 14}};
+  const int start[5] = {1, 3, 2, 0, 1};
+  std::vector<std::array<int, 4>> c(5);
+  for (int k = 0; k < 5; ++k)
+    for (int i = 0; i < 4; ++i) c[k][i] = 100 + sq[k][(start[k] + i) % 4];
+  return c;
+}
+// The upright orientation of candidate k: candidate corner o is the code's top-left.
+int GridUpright(int k) {
+  const int start[5] = {1, 3, 2, 0, 1};
+  return (4 - start[k]) % 4;
+}
+Labels GridTruth(std::initializer_list<int> ids) {
+  Labels l;
+  for (int id : ids) l.emplace_back(100 + id, id);
+  return l;
+}
+
+TEST(LabelingTopology, DefaultsKeepThePapersRule) {
+  // seed_confidence 0: every read labels on its own, however unsure.
+  const Suit suit = GridSuit();
+  const LabelingResult r =
+      LabelCorners(suit, GridCandidates(), {Read(0, GridUpright(0), "AB", 0.01)}, LabelingOptions());
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5}));
+  ASSERT_EQ(r.quads.size(), 1u);
+  EXPECT_EQ(r.quads[0].source, QuadSource::kRead);
+}
+
+TEST(LabelingTopology, WeakReadsNeedANeighbourThatAgrees) {
+  const Suit suit = GridSuit();
+  LabelingOptions o;
+  o.seed_confidence = 0.9;
+  // A weak read alone labels nothing.
+  LabelingResult r = LabelCorners(suit, GridCandidates(), {Read(2, GridUpright(2), "EF", 0.5)}, o);
+  EXPECT_TRUE(r.labels.empty());
+  EXPECT_EQ(r.counts.unconfirmed_reads, 1);
+  // With the seed AB next to it (shared corner 5) it is confirmed, and the
+  // confirmed EF confirms DC (corner 10) in turn: labels spread.
+  r = LabelCorners(suit, GridCandidates(),
+                   {Read(4, GridUpright(4), "DC", 0.4), Read(2, GridUpright(2), "EF", 0.5),
+                    Read(0, GridUpright(0), "AB", 0.95)},
+                   o);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5, 6, 9, 10, 11, 14, 15}));
+  EXPECT_EQ(r.counts.confirmed_reads, 2);
+  EXPECT_EQ(r.counts.unconfirmed_reads, 0);
+  EXPECT_EQ(r.counts.confirmed, 2);  // corners 5 and 10
+  ASSERT_EQ(r.quads.size(), 3u);
+  EXPECT_EQ(r.quads[0].source, QuadSource::kRead);
+  EXPECT_EQ(r.quads[1].source, QuadSource::kConfirmed);
+  EXPECT_EQ(r.quads[2].source, QuadSource::kConfirmed);
+}
+
+TEST(LabelingTopology, MisreadOrTurnedWeakReadsAreDropped) {
+  const Suit suit = GridSuit();
+  LabelingOptions o;
+  o.seed_confidence = 0.9;
+  const QuadResult seed = Read(0, GridUpright(0), "AB", 0.95);
+  // EF read as CD (a code of the suit, but not the square across corner 5).
+  LabelingResult r = LabelCorners(suit, GridCandidates(), {seed, Read(2, GridUpright(2), "CD", 0.5)}, o);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5}));
+  EXPECT_EQ(r.counts.unconfirmed_reads, 1);
+  // EF right but turned by each of 90°, 180°, 270°: the shared corner gets
+  // another id from it.
+  for (int t = 1; t < 4; ++t) {
+    r = LabelCorners(suit, GridCandidates(), {seed, Read(2, (GridUpright(2) + t) % 4, "EF", 0.5)}, o);
+    EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5})) << "turn " << t;
+    EXPECT_EQ(r.counts.confirmed_reads, 0);
+  }
+  // A weak read of a code a seed already holds is dropped, not a duplicate.
+  r = LabelCorners(suit, GridCandidates(), {seed, Read(2, GridUpright(2), "AB", 0.5)}, o);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5}));
+  EXPECT_EQ(r.counts.duplicate_code, 0);
+}
+
+TEST(LabelingTopology, UnreadSquaresAreInferredFromTwoLabeledCorners) {
+  const Suit suit = GridSuit();
+  LabelingOptions o;
+  o.seed_confidence = 0.9;
+  // EF unread (empty code, any orientation): AB gives corner 5 and CD corner
+  // 6, both name EF in the same orientation.
+  const std::vector<QuadResult> reads = {Read(0, GridUpright(0), "AB", 0.95),
+                                         Read(1, GridUpright(1), "CD", 0.95), Read(2, 3, "", 0.7)};
+  LabelingResult r = LabelCorners(suit, GridCandidates(), reads, o);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 2, 3, 4, 5, 6, 7, 9, 10}));
+  EXPECT_EQ(r.counts.inferred_squares, 1);
+  ASSERT_EQ(r.quads.size(), 3u);
+  EXPECT_EQ(r.quads[2].code, "EF");
+  EXPECT_EQ(r.quads[2].source, QuadSource::kInferred);
+  EXPECT_EQ(r.quads[2].confidence, 0.7);
+  for (int i = 0; i < 4; ++i) EXPECT_EQ(r.quads[2].corners[i], 100 + suit.Label("EF", i));
+  // One labeled corner is not enough (it cannot tell the orientation's
+  // support), nor is it with min_support 3.
+  r = LabelCorners(suit, GridCandidates(), {reads[0], reads[2]}, o);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5}));
+  o.min_support = 3;
+  EXPECT_EQ(LabelCorners(suit, GridCandidates(), reads, o).counts.inferred_squares, 0);
+  // infer_unread off: unread squares are ignored.
+  o.min_support = 2;
+  o.infer_unread = false;
+  EXPECT_EQ(LabelCorners(suit, GridCandidates(), reads, o).counts.inferred_squares, 0);
+}
+
+TEST(LabelingTopology, InferenceChainsAndStopsAtConflicts) {
+  const Suit suit = GridSuit();
+  LabelingOptions o;
+  o.seed_confidence = 0.9;
+  // AB and CD read; EF unread -> inferred; then BA and DC unread, each with
+  // two corners labeled only once EF is: they are inferred in the next round.
+  LabelingResult r = LabelCorners(suit, GridCandidates(),
+                                  {Read(0, GridUpright(0), "AB", 0.95), Read(1, GridUpright(1), "CD", 0.95),
+                                   Read(2, 0, "", 0.7), Read(3, 0, "", 0.7), Read(4, 0, "", 0.7)},
+                                  o);
+  EXPECT_EQ(r.counts.inferred_squares, 1) << "BA and DC share only corner 9 / 10 with EF";
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 2, 3, 4, 5, 6, 7, 9, 10}));
+  // An unread square whose two labeled corners agree but whose third corner
+  // is a detection already labeled otherwise (EF's corner 9 detected where
+  // BA's corner 8 is) is dropped.
+  std::vector<std::array<int, 4>> cands = GridCandidates();
+  std::replace(cands[2].begin(), cands[2].end(), 109, 108);
+  r = LabelCorners(suit, cands,
+                   {Read(0, GridUpright(0), "AB", 0.95), Read(1, GridUpright(1), "CD", 0.95),
+                    Read(3, GridUpright(3), "BA", 0.95), Read(2, 0, "", 0.7)},
+                   o);
+  EXPECT_EQ(r.counts.inferred_squares, 0);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 13}));
+}
+
+TEST(LabelingTopology, ProposalsThatDisagreeWithEachOtherAreAllDropped) {
+  const Suit suit = GridSuit();
+  LabelingOptions o;
+  o.seed_confidence = 0.9;
+  // Two weak reads of EF on two candidates (the real one and a copy), both
+  // confirmed by AB in the same round: neither labels.
+  std::vector<std::array<int, 4>> cands = GridCandidates();
+  cands.push_back(cands[2]);
+  const LabelingResult r =
+      LabelCorners(suit, cands,
+                   {Read(0, GridUpright(0), "AB", 0.95), Read(2, GridUpright(2), "EF", 0.5),
+                    Read(5, GridUpright(2), "EF", 0.5)},
+                   o);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5}));
+  EXPECT_EQ(r.counts.confirmed_reads, 0);
+  EXPECT_EQ(r.counts.unconfirmed_reads, 2);
+}
+
+TEST(LabelingTopology, SeedConflictsBlockPropagation) {
+  const Suit suit = GridSuit();
+  LabelingOptions o;
+  o.seed_confidence = 0.9;
+  // AB right and EF read turned by 180° with high confidence (a seed's
+  // mistake): EF gives corner 5's detection id 10 and corner 10's detection
+  // id 5, so detection 105 and id 5 are contested and left out. The weak DC,
+  // right, would share corner 10 with EF: nothing confirms it.
+  const LabelingResult r =
+      LabelCorners(suit, GridCandidates(),
+                   {Read(0, GridUpright(0), "AB", 0.95), Read(2, (GridUpright(2) + 2) % 4, "EF", 0.95),
+                    Read(4, GridUpright(4), "DC", 0.5)},
+                   o);
+  EXPECT_EQ(r.counts.conflicting_detection, 1);
+  EXPECT_EQ(r.counts.conflicting_id, 1);
+  for (const auto& [det, id] : r.labels) {
+    EXPECT_NE(det, 105);
+    EXPECT_NE(det, 110);
+  }
+  EXPECT_EQ(r.counts.confirmed_reads, 0);
+  EXPECT_EQ(r.counts.unconfirmed_reads, 1);
+}
+
+TEST(LabelingTopology, OneCornerAndTheClassifiersOrientationInferASquare) {
+  const Suit suit = GridSuit();
+  LabelingOptions o;
+  o.seed_confidence = 0.9;
+  o.min_support = 1;
+  const QuadResult seed = Read(0, GridUpright(0), "AB", 0.95);
+  // EF unread, the classifier's orientation right or half a turn off: corner
+  // 5 alone names EF and its orientation.
+  for (int t : {0, 2}) {
+    const LabelingResult r =
+        LabelCorners(suit, GridCandidates(), {seed, Read(2, (GridUpright(2) + t) % 4, "", 0.7)}, o);
+    EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5, 6, 9, 10})) << "turn " << t;
+    EXPECT_EQ(r.counts.inferred_squares, 1);
+  }
+  // A quarter turn off: the classifier disagrees, nothing is inferred.
+  for (int t : {1, 3}) {
+    const LabelingResult r =
+        LabelCorners(suit, GridCandidates(), {seed, Read(2, (GridUpright(2) + t) % 4, "", 0.7)}, o);
+    EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5})) << "turn " << t;
+  }
+  // A misread (EF read as CD, contradicted at corner 5) goes on as unread and
+  // is labeled as EF; so is a weak read of a code a seed holds.
+  for (const char* code : {"CD", "AB"}) {
+    const LabelingResult r =
+        LabelCorners(suit, GridCandidates(), {seed, Read(2, GridUpright(2), code, 0.5)}, o);
+    EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5, 6, 9, 10})) << code;
+    EXPECT_EQ(r.counts.inferred_squares, 1) << code;
+    EXPECT_EQ(r.counts.misread_squares, 1) << code;
+    EXPECT_EQ(r.counts.unconfirmed_reads, 0) << code;
+    ASSERT_EQ(r.quads.size(), 2u);
+    EXPECT_EQ(r.quads[1].code, "EF");
+    EXPECT_EQ(r.quads[1].source, QuadSource::kInferred);
+  }
+}
+
+TEST(LabelingTopology, SingleCornerInferenceDoesNotChain) {
+  const Suit suit = GridSuit();
+  LabelingOptions o;
+  o.seed_confidence = 0.9;
+  o.min_support = 1;
+  // AB read; EF unread is named by corner 5 alone. DC and BA, unread, touch
+  // EF only (corners 10 and 9): those labels came from a single corner, so
+  // they do not name further squares on their own.
+  const std::vector<QuadResult> reads = {Read(0, GridUpright(0), "AB", 0.95),
+                                         Read(2, GridUpright(2), "", 0.7), Read(3, GridUpright(3), "", 0.7),
+                                         Read(4, GridUpright(4), "", 0.7)};
+  LabelingResult r = LabelCorners(suit, GridCandidates(), reads, o);
+  EXPECT_EQ(r.counts.inferred_squares, 1);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5, 6, 9, 10}));
+  // With CD read too, EF is named by two corners (5 and 6): its labels are
+  // firm and DC and BA follow.
+  std::vector<QuadResult> more = reads;
+  more.push_back(Read(1, GridUpright(1), "CD", 0.95));
+  r = LabelCorners(suit, GridCandidates(), more, o);
+  EXPECT_EQ(r.counts.inferred_squares, 3);
+  EXPECT_EQ(r.labels.size(), 16u);
+}
+
+TEST(LabelingTopology, UnsureSeedsNeedAnAgreeingRead) {
+  const Suit suit = GridSuit();
+  LabelingOptions o;
+  o.seed_confidence = 0.3;
+  o.solo_confidence = 0.95;
+  // A lone read below solo_confidence labels nothing...
+  LabelingResult r = LabelCorners(suit, GridCandidates(), {Read(0, GridUpright(0), "AB", 0.6)}, o);
+  EXPECT_TRUE(r.labels.empty());
+  EXPECT_EQ(r.counts.unconfirmed_reads, 1);
+  // ... nor do two that disagree (EF misread as CD next to AB) ...
+  r = LabelCorners(suit, GridCandidates(),
+                   {Read(0, GridUpright(0), "AB", 0.6), Read(2, GridUpright(2), "CD", 0.6)}, o);
+  EXPECT_TRUE(r.labels.empty());
+  // ... but two that agree at their shared corner both label, and then
+  // confirm their neighbours' unsure reads.
+  r = LabelCorners(suit, GridCandidates(),
+                   {Read(0, GridUpright(0), "AB", 0.6), Read(2, GridUpright(2), "EF", 0.4),
+                    Read(4, GridUpright(4), "DC", 0.1)},
+                   o);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5, 6, 9, 10, 11, 14, 15}));
+  ASSERT_EQ(r.quads.size(), 3u);
+  EXPECT_EQ(r.quads[0].source, QuadSource::kRead);
+  EXPECT_EQ(r.quads[1].source, QuadSource::kRead);
+  EXPECT_EQ(r.quads[2].source, QuadSource::kConfirmed);
+  // A sure read labels alone.
+  r = LabelCorners(suit, GridCandidates(), {Read(0, GridUpright(0), "AB", 0.96)}, o);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 4, 5}));
+}
+
 TEST(LabelingOptions, CheckAndBinder) {
   std::string error;
   EXPECT_TRUE(LabelingOptions().Check(&error));
@@ -182,16 +466,36 @@ TEST(LabelingOptions, CheckAndBinder) {
   EXPECT_NE(error.find("'min_confidence'"), std::string::npos) << error;
   bad.min_confidence = -0.1;
   EXPECT_FALSE(bad.Check(&error));
-  // The binder exposes both options with their defaults (parsing through it
+  bad = LabelingOptions();
+  bad.seed_confidence = 2;
+  EXPECT_FALSE(bad.Check(&error));
+  EXPECT_NE(error.find("'seed_confidence'"), std::string::npos) << error;
+  bad = LabelingOptions();
+  bad.solo_confidence = -1;
+  EXPECT_FALSE(bad.Check(&error));
+  EXPECT_NE(error.find("'solo_confidence'"), std::string::npos) << error;
+  bad = LabelingOptions();
+  bad.min_support = 0;
+  EXPECT_FALSE(bad.Check(&error));
+  EXPECT_NE(error.find("'min_support'"), std::string::npos) << error;
+  // The binder exposes the options with their defaults (parsing through it
   // is tested with the config, modules/pipeline/config_test.cc).
   const std::vector<OptionDesc> d = LabelingOptions::Binder().Describe();
-  ASSERT_EQ(d.size(), 2u);
+  ASSERT_EQ(d.size(), 6u);
   EXPECT_EQ(d[0].name, "min_confidence");
   EXPECT_EQ(d[0].type, OptionType::kDouble);
   EXPECT_EQ(d[0].default_value, "0");
-  EXPECT_EQ(d[1].name, "require_two_quads");
-  EXPECT_EQ(d[1].type, OptionType::kBool);
-  EXPECT_EQ(d[1].default_value, "false");
+  EXPECT_EQ(d[1].name, "seed_confidence");
+  EXPECT_EQ(d[1].default_value, "0");
+  EXPECT_EQ(d[2].name, "solo_confidence");
+  EXPECT_EQ(d[2].default_value, "0");
+  EXPECT_EQ(d[3].name, "infer_unread");
+  EXPECT_EQ(d[3].default_value, "true");
+  EXPECT_EQ(d[4].name, "min_support");
+  EXPECT_EQ(d[4].default_value, "2");
+  EXPECT_EQ(d[5].name, "require_two_quads");
+  EXPECT_EQ(d[5].type, OptionType::kBool);
+  EXPECT_EQ(d[5].default_value, "false");
 }
 
 }  // namespace

@@ -130,7 +130,10 @@ std::string ImageResultToJson(const ImageResult& r, const std::string& image_pat
   j["corners"] = std::move(corners);
   json quads = json::array();
   for (const AcceptedQuad& q : r.labeling.quads) {
-    quads.push_back({{"code", q.code}, {"corners", q.corners}, {"confidence", q.confidence}});
+    quads.push_back({{"code", q.code},
+                     {"corners", q.corners},
+                     {"confidence", q.confidence},
+                     {"source", QuadSourceName(q.source)}});
   }
   j["quads"] = std::move(quads);
   json labels = json::array();
@@ -148,7 +151,11 @@ std::string ImageResultToJson(const ImageResult& r, const std::string& image_pat
                  {"unknown_code", lc.unknown_code},
                  {"duplicate_code", lc.duplicate_code},
                  {"conflicting_detection", lc.conflicting_detection},
-                 {"conflicting_id", lc.conflicting_id}};
+                 {"conflicting_id", lc.conflicting_id},
+                 {"confirmed_reads", lc.confirmed_reads},
+                 {"unconfirmed_reads", lc.unconfirmed_reads},
+                 {"inferred_squares", lc.inferred_squares},
+                 {"misread_squares", lc.misread_squares}};
   j["timings_ms"] = {{"read", r.timings.read_ms},
                      {"corners", r.timings.corners_ms},
                      {"quads", r.timings.quads_ms},
@@ -176,6 +183,16 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& src)
       a.code = q.at("code").get<std::string>();
       a.corners = q.at("corners").get<std::array<int, 4>>();
       a.confidence = q.at("confidence").get<double>();
+      const std::string source = q.value("source", std::string("read"));
+      if (source == "read") {
+        a.source = QuadSource::kRead;
+      } else if (source == "confirmed") {
+        a.source = QuadSource::kConfirmed;
+      } else if (source == "inferred") {
+        a.source = QuadSource::kInferred;
+      } else {
+        ThrowInputError(src, "quads[].source", "'" + source + "' is not read, confirmed or inferred");
+      }
       r.labeling.quads.push_back(a);
     }
     for (const auto& l : j.at("labels")) {
@@ -188,6 +205,10 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& src)
     const json& c = j.at("counts");
     r.num_candidates = c.at("candidates");
     r.labeling.counts.confirmed = c.value("confirmed_labels", 0);
+    r.labeling.counts.confirmed_reads = c.value("confirmed_reads", 0);
+    r.labeling.counts.unconfirmed_reads = c.value("unconfirmed_reads", 0);
+    r.labeling.counts.inferred_squares = c.value("inferred_squares", 0);
+    r.labeling.counts.misread_squares = c.value("misread_squares", 0);
     return r;
   } catch (const json::exception& e) {
     ThrowInputError(src, "", std::string("image result lacks a field: ") + e.what());

@@ -32,6 +32,10 @@
 //        confident is ambiguous). Kept iff the read confidence >=
 //        min_code_confidence; result {candidate i, orientation, code,
 //        confidence = p[i][o*] * read confidence}, in candidate order.
+//   5. With report_unread, a candidate that passed step 2 but whose read
+//        failed step 4 is returned too, with an empty code, orientation o*
+//        and confidence p[i][o*]: a valid square the labeling stage may
+//        still label from its neighbours (modules/labeling).
 //
 // The networks run in float32; sigmoid, softmax, the products and the
 // comparisons with the options are computed in double from the float32
@@ -157,6 +161,8 @@ class CnnQuadClassifier : public QuadClassifier {
     double max_flipped = 0.5;
     // Least per-character RecogNet probability (the weaker head; step 4).
     double min_code_confidence = 0.9;
+    // Step 5: also return valid squares whose code was not read (empty code).
+    bool report_unread = false;
     // Images per network call (memory: batch * S^2 * 4 bytes of input).
     int batch = 512;
     // libtorch intra-op threads (process-wide setting); 0 = leave as is.
@@ -209,6 +215,8 @@ class CnnQuadClassifier : public QuadClassifier {
         .Add("max_flipped", &Options::max_flipped, "half_turn: the other read's confidence must be < this")
         .Add("min_code_confidence", &Options::min_code_confidence,
              "keep a code if both RecogNet characters have probability >= this")
+        .Add("report_unread", &Options::report_unread,
+             "also return valid squares whose code was not read, with an empty code")
         .Add("batch", &Options::batch, "images per network call")
         .Add("threads", &Options::threads, "libtorch intra-op threads (process-wide; 0 = unchanged)")
         .Add("rectified_inner", &Options::rectified_inner, "rectified square (px), as candidate_quads")
@@ -341,9 +349,15 @@ class CnnQuadClassifier : public QuadClassifier {
           best = turned;
           o = (o + 2) % 4;
         }
-        if (!(flipped < o_.max_flipped)) continue;
+        if (!(flipped < o_.max_flipped)) {
+          if (o_.report_unread) out.push_back({i, orient[j], "", p[4 * static_cast<size_t>(i) + orient[j]]});
+          continue;
+        }
       }
-      if (!(best.confidence >= o_.min_code_confidence)) continue;
+      if (!(best.confidence >= o_.min_code_confidence)) {
+        if (o_.report_unread) out.push_back({i, orient[j], "", p[4 * static_cast<size_t>(i) + orient[j]]});
+        continue;
+      }
       out.push_back({i, o, best.code, p[4 * static_cast<size_t>(i) + orient[j]] * best.confidence});
     }
     return out;

@@ -326,8 +326,12 @@ def score_classifier(results, labels: np.ndarray, codes: list) -> dict:
     """One image's classifier decisions against the candidate labels (see the module docstring)."""
     seen = set()
     n = {"correct": 0, "wrong_code": 0, "wrong_orientation": 0, "false_accepts": 0, "accepted_ignored": 0}
+    n["unread"] = 0  # valid-looking squares reported without a code (report_unread): not reads
     for cand, orient, code, _conf in results:
         cand = int(cand)
+        if code == "":
+            n["unread"] += 1
+            continue
         if cand in seen or not 0 <= cand < len(labels):
             n["false_accepts"] += int(cand not in seen)  # an out-of-range index is no valid quad
             seen.add(cand)

@@ -20,6 +20,7 @@ import re
 import numpy as np
 
 MATCH_PX = 1.5  # paper: detections within 1.5 px of a truth corner match it (2D match / label / quad tolerance)
+MISLOCATED_PX = 3.0  # a wrong label whose own corner is within this of the detection is "mislocated", not a wrong id
 WRONG_3D_MM = 10.0  # a 3D point whose id is off by more than this is wrong
 LOC_PCTS = (50, 95, 99, 99.9, 99.99)  # paper Table 2 (max / mean / median + these percentiles)
 REPROJ_PCTS = (50, 90, 95, 99, 99.9)  # paper Table 8 (+ max)
@@ -333,7 +334,7 @@ def eval_image(truth: dict, run: dict | None, tol=MATCH_PX, truth_path="<truth i
     )
     matched_ids = set(vis_ids[tj].tolist())
     # ---- labels ----
-    n_correct, n_wrong, n_wrong_invis, n_amb_ok = 0, 0, 0, 0
+    n_correct, n_wrong, n_wrong_invis, n_amb_ok, n_misloc = 0, 0, 0, 0, 0
     correct_ids = set()
     wrong_list = []
     finite = np.nonzero(np.isfinite(txy).all(1))[0]
@@ -350,6 +351,8 @@ def eval_image(truth: dict, run: dict | None, tol=MATCH_PX, truth_path="<truth i
             continue
         n_wrong += 1
         n_wrong_invis += int(near)
+        if not near and 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
+            n_misloc += int(np.linalg.norm(det[ci] - txy[cid]) <= MISLOCATED_PX)
         w = {"camera": T["camera"], "frame": T["frame"], "corner_index": ci, "claimed_id": cid}
         if 0 <= ci < len(det) and len(finite):
             d = np.linalg.norm(txy[finite] - det[ci], axis=1)
@@ -364,6 +367,10 @@ def eval_image(truth: dict, run: dict | None, tol=MATCH_PX, truth_path="<truth i
             "labels_correct": n_correct,
             "labels_wrong": n_wrong,
             "labels_wrong_near_invisible_truth": n_wrong_invis,
+            # the claimed corner is 1.5-3 px from the detection (localisation, folds), not another corner's id
+            "labels_wrong_mislocated": n_misloc,
+            # the rest: the label names a suit corner that is not there
+            "labels_wrong_id": n_wrong - n_wrong_invis - n_misloc,
             "labels_ambiguous_correct": n_amb_ok,
             "labeled_ids": len(correct_ids),
             "_wrong_labels": wrong_list,
@@ -680,6 +687,8 @@ def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
         "correct": S("labels_correct", per_image),
         "wrong": S("labels_wrong", per_image),
         "wrong_near_invisible_truth": S("labels_wrong_near_invisible_truth", per_image),
+        "wrong_mislocated": S("labels_wrong_mislocated", per_image),
+        "wrong_id": S("labels_wrong_id", per_image),
         "labels_ambiguous_correct": S("labels_ambiguous_correct", per_image),
         "labeled_ids": S("labeled_ids", per_image),
         "labeled_fraction": _ratio(S("labeled_ids", per_image), vis),
@@ -804,7 +813,9 @@ def format_table(r: dict) -> str:
         f"Codes (Tables 4/7): accuracy {_pct(codes.get('correct'), codes.get('geometry_correct'))} "
         f"({codes.get('correct', 0)} of {codes.get('geometry_correct', 0)} geometry-correct quads)",
         "",
-        f"Labels: correct {lab['correct']}  wrong {lab['wrong']}  ambiguous-ok {lab.get('labels_ambiguous_correct', 0)}"
+        f"Labels: correct {lab['correct']}  wrong {lab['wrong']} (wrong id {lab.get('wrong_id', '-')}, "
+        f"truth hidden there {lab.get('wrong_near_invisible_truth', '-')}, mislocated 1.5-{MISLOCATED_PX:g} px "
+        f"{lab.get('wrong_mislocated', '-')})  ambiguous-ok {lab.get('labels_ambiguous_correct', 0)}"
         f"  labeled {_f(lab['labeled_fraction'])} of {lab['visible']} visible",
     ]
     wl = lab.get("wrong_list", [])

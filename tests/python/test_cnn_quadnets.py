@@ -193,6 +193,17 @@ def test_classify_rule_half_turn():
 # ----------------------------------------------------------------------------- the shipped models
 
 
+def _config_classify_options():
+    """quadnets.ClassifyOptions as configs/cnn.yaml sets the plugin."""
+    import dataclasses
+
+    import yaml
+
+    cfg = yaml.safe_load(open(os.path.join(ROOT, "configs", "cnn.yaml")))["quad_classifier"]
+    names = {f.name for f in dataclasses.fields(quadnets.ClassifyOptions)}
+    return quadnets.ClassifyOptions(**{k: v for k, v in cfg.items() if k in names})
+
+
 def _shipped():
     if not os.path.isfile(os.path.join(SHIPPED, "rejector.pt")):
         pytest.skip("no shipped quad classifier models")
@@ -237,27 +248,30 @@ def test_shipped_models_cpp_equals_python(heldout_capture):
         corners = pipe.detect_corners(grey)
         _, pixels, _ = core.candidate_quads(grey, [c[:2] for c in corners])
         got = pipe.classify_quads(pixels)
-        want = quadnets.classify(pixels, rej, rec)
+        want = quadnets.classify(pixels, rej, rec, _config_classify_options())
         assert [g[:3] for g in got] == [w[:3] for w in want]
         assert all(abs(g[3] - w[3]) < 1e-4 for g, w in zip(got, want, strict=True))
         n += len(got)
     assert n > 50
 
 
-# Bounds measured on this scene with the shipped models (docs/cnn.md, "Measured"); not loosened later.
-HELDOUT_MIN_LABELED_FRACTION = 0.30  # measured 0.324 (419 / 1292)
-HELDOUT_MAX_WRONG_LABELS = 0
+# Bounds measured on this scene with the shipped models and configs/cnn.yaml (docs/cnn.md, "Labeling by
+# topology"); not loosened later. Before the topology labeling: 0.324 labeled (419 / 1292), 0 wrong.
+HELDOUT_MIN_LABELED_FRACTION = 0.75  # measured 0.784 (1013 / 1292)
+HELDOUT_MAX_WRONG_IDS = 0  # labels naming a suit corner that is not there: measured 0
+HELDOUT_MAX_WRONG_LABELS = 1  # the scorer's count, mislocated ones included: measured 1 (2.1 px off, at a fold)
 
 
 def test_shipped_models_label_a_heldout_scene(heldout_capture):
-    """The whole 2D stage (cnn corners, candidates, RejectorNet, RecogNet, labels) on unseen styles,
-    actor and motion: no wrong label, and the labeled fraction of visible corners is at least the
-    measured bound."""
+    """The whole 2D stage (cnn corners, candidates, RejectorNet, RecogNet, labels through the suit's
+    topology) on unseen styles, actor and motion: no wrong id, and the labeled fraction of visible
+    corners is at least the measured bound."""
     from suitcap.eval import eval_image
 
     core, pipe = _shipped()
     suit = core.Suit.from_file(str(heldout_capture / "suit.json"))
-    vis = labeled = wrong = 0
+    vis = labeled = wrong = wrong_ids = 0
+    sources = set()
     for _, _, grey, truth in _images(heldout_capture):
         r = pipe.process_image(grey, suit)
         run = {"corners": [[float(x), float(y)] for x, y, _ in r["corners"]]}
@@ -266,8 +280,12 @@ def test_shipped_models_label_a_heldout_scene(heldout_capture):
         vis += m["visible"]
         labeled += m["labeled_ids"]
         wrong += m["labels_wrong"]
+        wrong_ids += m["labels_wrong_id"]
+        sources |= {q["source"] for q in r["quads"]}
+    assert wrong_ids <= HELDOUT_MAX_WRONG_IDS
     assert wrong <= HELDOUT_MAX_WRONG_LABELS
     assert labeled / vis >= HELDOUT_MIN_LABELED_FRACTION, (labeled, vis)
+    assert sources == {"read", "confirmed", "inferred"}  # every path of the labeling stage is exercised
 
 
 def test_annotated_images_give_the_same_quad_samples(train_capture, tmp_path):

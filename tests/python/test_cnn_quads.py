@@ -113,8 +113,9 @@ def reference(
     min_code_confidence=0.9,
     half_turn=False,
     max_flipped=0.5,
+    report_unread=False,
 ):
-    """Steps 1-4 in numpy (the networks in torch); either RejectorNet signature ([N, 4] or [N] logits)."""
+    """Steps 1-5 in numpy (the networks in torch); either RejectorNet signature ([N, 4] or [N] logits)."""
     n = len(pixels)
     if n == 0:
         return []
@@ -156,9 +157,13 @@ def reference(
             if turned[k][1] > conf:
                 flipped, (code, conf), o_out = conf, turned[k], (o + 2) % 4
             if not flipped < max_flipped:
+                if report_unread:
+                    results.append((i, o, "", float(p[i, o])))
                 continue
         if conf >= min_code_confidence:
             results.append((i, o_out, code, float(p[i, o] * conf)))
+        elif report_unread:
+            results.append((i, o, "", float(p[i, o])))
     return results
 
 
@@ -240,9 +245,16 @@ def test_thresholds_match_the_reference(core, models):
         {"max_other": 0.1},
         {"min_upright": 0.0, "min_code_confidence": 0.0},
         {"min_upright": 0.99, "max_other": 1.0, "min_code_confidence": 0.5},
+        {"min_code_confidence": 0.95, "report_unread": True},
+        {"min_code_confidence": 0.95, "report_unread": True, "half_turn": True, "max_flipped": 0.3},
     ):
         got = pipeline(core, models / "rejector4.pt", models / "recognet.pt", **opts).classify_quads(px)
         assert_same(got, reference(px, rej, rec, **opts))
+        if opts.get("report_unread"):  # the valid squares whose read failed come back with an empty code
+            unread = [r for r in got if r[2] == ""]
+            assert unread
+            want = quadnets.classify(px, rej, rec, quadnets.ClassifyOptions(**({"half_turn": False} | opts)))
+            assert_same(got, want)
 
 
 def test_empty_batch(core, models):

@@ -607,6 +607,10 @@ def test_ambiguous_corners_and_square_states():
     # [4,4] ok, [6,1] wrong (det 6 is 30 px from ambiguous 1)
     assert (r["labels_correct"], r["labels_ambiguous_correct"], r["labels_wrong"]) == (2, 1, 4)
     assert r["labels_wrong_near_invisible_truth"] == 1 and r["labeled_ids"] == 2
+    # [3,3]: 200 px from corner 3; [1,0]: 30 px from corner 0; [6,1]: 30 px from corner 1 -> wrong ids
+    assert (r["labels_wrong_mislocated"], r["labels_wrong_id"]) == (0, 3)
+    r2 = E.eval_image(truth, {"corners": [[12.0, 10.0]], "labels": [[0, 0]], "quads": []})  # 2 px off its corner
+    assert (r2["labels_wrong"], r2["labels_wrong_mislocated"], r2["labels_wrong_id"]) == (1, 1, 0)
     wl = {(w["corner_index"], w["claimed_id"]): w for w in r["_wrong_labels"]}
     assert wl[(2, 2)]["nearest_id"] == 2 and wl[(2, 2)]["nearest_state"] == "hidden"
     assert wl[(1, 0)]["nearest_id"] == 1 and wl[(1, 0)]["nearest_px"] == pytest.approx(0.3)

@@ -9,7 +9,9 @@ glyph styles, cycling through the motions, runs the whole pipeline (``suitcap-ru
 given config) on each and scores it with ``suitcap eval``. Resumable: a capture whose
 ``eval.json`` exists is not redone. Prints per capture and in total: visible corners, labeled
 2D corners, wrong labels, the labeled fraction of visible corners, and the 3D points.
-Writes DIR/labelbench.json.
+Wrong labels are split as ``suitcap eval`` splits them: wrong ids (the claimed corner is not there),
+right ids where the truth calls the corner hidden, and mislocated ones (the claimed corner 1.5-3 px
+from the detection). Writes DIR/labelbench.json.
 """
 
 from __future__ import annotations
@@ -53,9 +55,8 @@ def run(
                 str(cap / "run"), [], list(suitcap.plugin_dirs()), False, True, True,
             )  # fmt: skip
             r = ev.evaluate(cap / "capture", cap / "run", c3d=None)
-            atomic_write_bytes(
-                res, json.dumps({"labels": r["labels"], "points3d": r["points3d"], "seed": seed}).encode()
-            )
+            lab = dict(r["labels"], wrong_list=r["labels"]["wrong_list"][:200])
+            atomic_write_bytes(res, json.dumps({"labels": lab, "points3d": r["points3d"], "seed": seed}).encode())
         r = json.loads(res.read_text())
         lab, p3 = r["labels"], r["points3d"]
         row = {
@@ -65,6 +66,8 @@ def run(
             "labeled_ids": lab["labeled_ids"],
             "wrong": lab["wrong"],
             "wrong_near_invisible_truth": lab["wrong_near_invisible_truth"],
+            "wrong_mislocated": lab.get("wrong_mislocated", 0),
+            "wrong_id": lab.get("wrong_id", lab["wrong"] - lab["wrong_near_invisible_truth"]),
             "labeled_fraction": lab["labeled_fraction"],
             "points": p3["points"],
             "points_wrong": p3["wrong"],
@@ -74,14 +77,25 @@ def run(
         if progress:
             el = time.time() - t0
             print(
-                f"[labelbench] {k + 1}/{captures} seed {seed}: {row['labels']} labels, {row['wrong']} wrong, "
+                f"[labelbench] {k + 1}/{captures} seed {seed}: {row['labels']} labels, {row['wrong']} wrong "
+                f"({row['wrong_id']} wrong ids), "
                 f"labeled {row['labeled_fraction']:.3f}; {el:.0f} s, ETA {el / (k + 1) * (captures - k - 1):.0f} s",
                 file=sys.stderr,
                 flush=True,
             )
     tot = {
         key: sum(r[key] for r in rows)
-        for key in ("visible", "labels", "labeled_ids", "wrong", "points", "points_wrong")
+        for key in (
+            "visible",
+            "labels",
+            "labeled_ids",
+            "wrong",
+            "wrong_id",
+            "wrong_near_invisible_truth",
+            "wrong_mislocated",
+            "points",
+            "points_wrong",
+        )  # fmt: skip
     }
     tot["labeled_fraction_mean"] = sum(r["labeled_fraction"] for r in rows) / max(len(rows), 1)
     summary = {"config": str(config), "frames": frames, "captures": rows, "total": tot}
@@ -103,7 +117,9 @@ def main(argv=None) -> int:
         return 0
     t = s["total"]
     print(
-        f"{len(s['captures'])} captures: {t['labels']} labeled 2D corners, {t['wrong']} wrong labels, "
+        f"{len(s['captures'])} captures: {t['labels']} labeled 2D corners, {t['wrong']} wrong labels (wrong ids "
+        f"{t['wrong_id']}, truth hidden there {t['wrong_near_invisible_truth']}, mislocated 1.5-3 px "
+        f"{t['wrong_mislocated']}), "
         f"labeled fraction of visible corners {t['labeled_ids'] / max(t['visible'], 1):.4f} (per capture mean "
         f"{t['labeled_fraction_mean']:.4f}); 3D points {t['points']}, wrong {t['points_wrong']}"
     )

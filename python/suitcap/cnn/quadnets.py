@@ -168,6 +168,8 @@ class ClassifyOptions:
     # likeliest mistake): it reads both, keeps the surer read, and the other read must be unsure.
     half_turn: bool = True
     max_flipped: float = 0.5  # RecogNet confidence of the other half turn must stay below this
+    # also return the valid squares whose read failed, with code "" (the labeling stage may label them)
+    report_unread: bool = False
     batch: int = 512
 
 
@@ -199,6 +201,8 @@ def classify(pixels: np.ndarray, rejector, recognet, options: ClassifyOptions | 
        head, confidence = the weaker head's probability. With half_turn the surer of the two reads
        wins (o* on ties) and the other must have confidence < max_flipped.
     4. Kept iff the confidence >= min_code_confidence; result confidence = p[o*] * confidence.
+    5. With report_unread, the squares of step 2 whose read failed step 3 or 4 are returned as
+       (candidate, o*, "", p[o*]).
 
     Returns [(candidate, orientation, code, confidence)] in candidate order, as the plugin does.
     """
@@ -228,8 +232,10 @@ def classify(pixels: np.ndarray, rejector, recognet, options: ClassifyOptions | 
         keep = (conf >= o.min_code_confidence) & (flipped_conf < o.max_flipped)
     else:
         keep = conf >= o.min_code_confidence
-    return [
-        (int(i), int(orient[k]), ALPHABET[ch[k, 0]] + ALPHABET[ch[k, 1]], float(pb[i] * conf[k]))
-        for k, i in enumerate(ok)
-        if keep[k]
-    ]
+    out = []
+    for k, i in enumerate(ok):
+        if keep[k]:
+            out.append((int(i), int(orient[k]), ALPHABET[ch[k, 0]] + ALPHABET[ch[k, 1]], float(pb[i] * conf[k])))
+        elif o.report_unread:
+            out.append((int(i), int(best[i]), "", float(pb[i])))
+    return out
