@@ -288,6 +288,27 @@ def test_shipped_models_label_a_heldout_scene(heldout_capture):
     assert sources == {"read", "confirmed", "inferred"}  # every path of the labeling stage is exercised
 
 
+def test_losses_account_for_every_visible_corner(heldout_capture):
+    """suitcap.cnn.losses puts each visible corner in exactly one class, and its labeled class is the
+    scorer's labeled fraction."""
+    from suitcap.cnn import losses
+    from suitcap.eval import eval_image
+
+    _shipped()
+    res = losses.run(os.path.join(ROOT, "configs", "cnn.yaml"), [heldout_capture], every=1, progress=False)
+    assert sum(res["counts"].values()) == res["visible"] > 200
+    core, pipe = _shipped()
+    suit = core.Suit.from_file(str(heldout_capture / "suit.json"))
+    labeled = 0
+    for _, _, grey, truth in _images(heldout_capture):
+        r = pipe.process_image(grey, suit)
+        run = {"corners": [[float(x), float(y)] for x, y, _ in r["corners"]]}
+        run["labels"] = [[int(ci), int(cid)] for ci, cid in r["labels"]]
+        labeled += eval_image(truth, run)["labeled_ids"]
+    assert res["counts"]["labeled"] == labeled
+    assert res["counts"]["not_detected"] < 0.05 * res["visible"]
+
+
 def test_annotated_images_give_the_same_quad_samples(train_capture, tmp_path):
     """The human-annotation path (suitcap.annotation files) feeds quaddata like the studio truth does."""
     from suitcap.cnn import annotations
