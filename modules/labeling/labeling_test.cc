@@ -200,20 +200,17 @@ Suit GridSuit() {
 }
 
 // Candidate k of the image is square k of the suit, its corners starting at
-// the code's corner `start[k]` (the generator does not know the upright).
+// the code's corner kGridStart[k] (the generator does not know the upright).
+constexpr int kGridStart[5] = {1, 3, 2, 0, 1};
 std::vector<std::array<int, 4>> GridCandidates() {
   const int sq[5][4] = {{0, 1, 5, 4}, {2, 3, 7, 6}, {5, 6, 10, 9}, {8, 9, 13, 12}, {10, 11, 15, 14}};
-  const int start[5] = {1, 3, 2, 0, 1};
   std::vector<std::array<int, 4>> c(5);
   for (int k = 0; k < 5; ++k)
-    for (int i = 0; i < 4; ++i) c[k][i] = 100 + sq[k][(start[k] + i) % 4];
+    for (int i = 0; i < 4; ++i) c[k][i] = 100 + sq[k][(kGridStart[k] + i) % 4];
   return c;
 }
 // The upright orientation of candidate k: candidate corner o is the code's top-left.
-int GridUpright(int k) {
-  const int start[5] = {1, 3, 2, 0, 1};
-  return (4 - start[k]) % 4;
-}
+int GridUpright(int k) { return (4 - kGridStart[k]) % 4; }
 Labels GridTruth(std::initializer_list<int> ids) {
   Labels l;
   for (int id : ids) l.emplace_back(100 + id, id);
