@@ -113,6 +113,54 @@ TEST(Pipeline, ClassicRunLabelsAndTriangulatesTheCapture) {
   EXPECT_EQ(RunCapture(other, cap, again).reused_images, 0);
 }
 
+TEST(Pipeline, ImageResultJsonKeepsHowEachQuadLabeled) {
+  // The image result file (what --resume reuses) records each labeling
+  // quad's source and the topology counts; an unknown source names the field.
+  ImageResult r;
+  r.camera = "cam00";
+  r.width = 64;
+  r.height = 48;
+  for (int i = 0; i < 8; ++i) r.corners.push_back({1.0 + i, 2.0 + i, 0.5});
+  const QuadSource sources[3] = {QuadSource::kRead, QuadSource::kConfirmed, QuadSource::kInferred};
+  for (int k = 0; k < 3; ++k) {
+    AcceptedQuad q;
+    q.code = std::string("A") + static_cast<char>('B' + k);
+    q.corners = {k, k + 1, k + 2, k + 3};
+    q.confidence = 0.25 * (k + 1);
+    q.source = sources[k];
+    r.labeling.quads.push_back(q);
+  }
+  r.labeling.labels = {{0, 10}, {1, 11}};
+  r.labeling.counts.confirmed_reads = 2;
+  r.labeling.counts.unconfirmed_reads = 3;
+  r.labeling.counts.inferred_squares = 4;
+  r.labeling.counts.misread_squares = 1;
+  const std::string text = ImageResultToJson(r, "img.png", "hash", "stamp");
+  const ImageResult back = ImageResultFromJson(text, "x.json");
+  ASSERT_EQ(back.labeling.quads.size(), 3u);
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_EQ(back.labeling.quads[k].source, sources[k]);
+    EXPECT_EQ(back.labeling.quads[k].code, r.labeling.quads[k].code);
+  }
+  EXPECT_EQ(back.labeling.counts.confirmed_reads, 2);
+  EXPECT_EQ(back.labeling.counts.unconfirmed_reads, 3);
+  EXPECT_EQ(back.labeling.counts.inferred_squares, 4);
+  EXPECT_EQ(back.labeling.counts.misread_squares, 1);
+  // Files from before the field: every quad was read.
+  nlohmann::json j = nlohmann::json::parse(text);
+  for (auto& q : j["quads"]) q.erase("source");
+  for (const AcceptedQuad& q : ImageResultFromJson(j.dump(), "old.json").labeling.quads)
+    EXPECT_EQ(q.source, QuadSource::kRead);
+  j["quads"][1]["source"] = "guessed";
+  try {
+    ImageResultFromJson(j.dump(), "bad.json");
+    FAIL() << "an unknown source was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("bad.json"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("quads[].source"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Pipeline, C3dRoundTripWithMoreThan255Labels) {
   InpaintResult r;
   r.num_frames = 3;
