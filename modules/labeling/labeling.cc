@@ -64,8 +64,9 @@ namespace {
 // A read the labels contradict may still be a valid square that RecogNet
 // misread: it goes on as an unread one.
 struct Pending {
+  Pending(const QuadResult* r, bool is_read) : result(r), read(is_read), was_read(is_read) {}
   const QuadResult* result;
-  bool read;
+  bool read;  // still tried as a read (false: as an unread square)
   bool alive = true;
   bool taken = false;
   bool was_read;
@@ -90,32 +91,34 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
     for (int i = 0; i < 4; ++i) c[i] = candidates[candidate][(orientation + i) % 4];
     return c;
   };
+  for (const QuadResult& r : accepted) {
+    SUITCAP_CHECK(r.candidate >= 0 && r.candidate < static_cast<int>(candidates.size()))
+        << "quad result refers to candidate " << r.candidate;
+  }
   // Detection -> (code, id) of every read that would label it, for the seeds'
   // agreement check.
   std::map<int, std::vector<std::pair<std::string, int>>> reads_at;
   if (options.solo_confidence > 0) {
     for (const QuadResult& r : accepted) {
       if (r.code.empty() || r.confidence < options.min_confidence || suit.CodeIndex(r.code) < 0) continue;
-      if (r.candidate < 0 || r.candidate >= static_cast<int>(candidates.size())) continue;
-      for (int i = 0; i < 4; ++i)
-        reads_at[candidates[r.candidate][(r.orientation + i) % 4]].emplace_back(r.code,
-                                                                                suit.Label(r.code, i));
+      const std::array<int, 4> dets = corners_of(r.candidate, r.orientation);
+      for (int i = 0; i < 4; ++i) reads_at[dets[i]].emplace_back(r.code, suit.Label(r.code, i));
     }
   }
   auto agrees_with_another_read = [&](const std::string& code, const std::array<int, 4>& dets) {
     for (int i = 0; i < 4; ++i) {
+      const auto at = reads_at.find(dets[i]);
+      if (at == reads_at.end()) continue;
       const int id = suit.Label(code, i);
-      for (const auto& [other, other_id] : reads_at[dets[i]])
+      for (const auto& [other, other_id] : at->second)
         if (other != code && other_id == id) return true;
     }
     return false;
   };
   for (const QuadResult& r : accepted) {
-    SUITCAP_CHECK(r.candidate >= 0 && r.candidate < static_cast<int>(candidates.size()))
-        << "quad result refers to candidate " << r.candidate;
     if (r.confidence < options.min_confidence) continue;
     if (r.code.empty()) {
-      if (options.infer_unread) pending.push_back({&r, false, true, false, false});
+      if (options.infer_unread) pending.emplace_back(&r, false);
       continue;
     }
     if (suit.CodeIndex(r.code) < 0) {
@@ -123,7 +126,7 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
       continue;
     }
     if (r.confidence < options.seed_confidence) {
-      pending.push_back({&r, true, true, false, true});
+      pending.emplace_back(&r, true);
       continue;
     }
     AcceptedQuad q;
@@ -132,7 +135,7 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
     q.candidate = r.candidate;
     q.corners = corners_of(r.candidate, r.orientation);
     if (r.confidence < options.solo_confidence && !agrees_with_another_read(r.code, q.corners)) {
-      pending.push_back({&r, true, true, false, true});  // may still be confirmed by the labels
+      pending.emplace_back(&r, true);  // may still be confirmed by the labels
       continue;
     }
     by_code[r.code].push_back(q);

@@ -340,7 +340,9 @@ class CnnQuadClassifier : public QuadClassifier {
     for (size_t j = 0; j < cand.size(); ++j) {
       const int i = cand[j];
       int o = orient[j];
+      const double upright = p[4 * static_cast<size_t>(i) + orient[j]];
       Read best = r[j];
+      bool read = true;
       if (o_.half_turn) {
         const Read& turned = r[cand.size() + j];
         double flipped = turned.confidence;
@@ -349,16 +351,14 @@ class CnnQuadClassifier : public QuadClassifier {
           best = turned;
           o = (o + 2) % 4;
         }
-        if (!(flipped < o_.max_flipped)) {
-          if (o_.report_unread) out.push_back({i, orient[j], "", p[4 * static_cast<size_t>(i) + orient[j]]});
-          continue;
-        }
+        read = flipped < o_.max_flipped;
       }
-      if (!(best.confidence >= o_.min_code_confidence)) {
-        if (o_.report_unread) out.push_back({i, orient[j], "", p[4 * static_cast<size_t>(i) + orient[j]]});
-        continue;
+      read = read && best.confidence >= o_.min_code_confidence;
+      if (read) {
+        out.push_back({i, o, best.code, upright * best.confidence});
+      } else if (o_.report_unread) {
+        out.push_back({i, orient[j], "", upright});
       }
-      out.push_back({i, o, best.code, p[4 * static_cast<size_t>(i) + orient[j]] * best.confidence});
     }
     return out;
   }
