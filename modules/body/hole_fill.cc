@@ -5,16 +5,22 @@
 #include <chrono>
 #include <cmath>
 #include <exception>
+#include <memory>
 #include <numbers>
 #include <numeric>
 #include <thread>
 
 #include "util/error.h"
+#include "util/parallel.h"
 
 namespace suitcap {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+
+// PCG's rows are cut into this many parts (whole vertices) whatever the
+// thread count, so that its result does not depend on the thread count.
+constexpr int kPcgParts = 4;
 double Seconds(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double>(b - a).count();
 }
@@ -112,30 +118,61 @@ bool HoleFillOptions::Check(std::string* error) const {
 
 namespace {
 
-// Conjugate gradients on the three columns at once for the SPD matrix whose
-// lower triangle is `h`, preconditioned by `pre`. Returns the iterations, or
-// -1 if `max_iterations` did not reach `tolerance` (‖r‖/‖b‖ per column).
-template <class Pre>
-int PreconditionedCg(const Eigen::SparseMatrix<double>& h, const Pre& pre, const Eigen::MatrixX3d& b,
-                     double tolerance, int max_iterations, Eigen::MatrixX3d* x) {
-  const auto a = h.selfadjointView<Eigen::Lower>();
-  x->setZero(b.rows(), 3);
+// Conjugate gradients on the three columns at once for the SPD matrix `h`
+// (both triangles stored, row-major), preconditioned by block-diagonal
+// factors: `parts` are contiguous row ranges [begin, end) aligned with the
+// blocks, `pre[p]` the CHOLMOD factor of part p's diagonal block. The parts
+// run on `threads` threads; dot products are summed in part order, so the
+// iterates do not depend on the thread count. Returns the iterations, or -1
+// if `max_iterations` did not reach `tolerance` (‖r‖/‖b‖ per column).
+using RowMajorSparse = Eigen::SparseMatrix<double, Eigen::RowMajor>;
+using BlockFactor = Eigen::CholmodSimplicialLLT<Eigen::SparseMatrix<double>, Eigen::Lower>;
+
+int PreconditionedCg(const RowMajorSparse& h, const std::vector<std::pair<int, int>>& parts,
+                     const std::vector<std::unique_ptr<BlockFactor>>& pre, const Eigen::MatrixX3d& b,
+                     double tolerance, int max_iterations, int threads, Eigen::MatrixX3d* x) {
+  const int np = static_cast<int>(parts.size());
+  const Eigen::Index n = b.rows();
+  x->setZero(n, 3);
+  Eigen::MatrixX3d r = b, z(n, 3), p(n, 3), q(n, 3);
+  std::vector<Eigen::Array3d> part_a(np), part_b(np);
+  auto rows = [&](Eigen::MatrixX3d& m, int k) {
+    return m.middleRows(parts[k].first, parts[k].second - parts[k].first);
+  };
+  auto sum = [&](const std::vector<Eigen::Array3d>& v) {
+    Eigen::Array3d s = Eigen::Array3d::Zero();
+    for (const Eigen::Array3d& e : v) s += e;  // in part order
+    return s;
+  };
   const Eigen::Array3d b2 = b.colwise().squaredNorm().transpose().array().max(1e-300);
-  Eigen::MatrixX3d r = b;
-  Eigen::MatrixX3d z = pre.solve(r);
-  Eigen::MatrixX3d p = z;
-  Eigen::Array3d rz = (r.array() * z.array()).colwise().sum().transpose();
+  // z = M⁻¹ r, ρ = rᵀz and ‖r‖² per part.
+  auto precondition = [&](int k) {
+    rows(z, k) = pre[k]->solve(Eigen::MatrixX3d(rows(r, k)));
+    part_a[k] = (rows(r, k).array() * rows(z, k).array()).colwise().sum().transpose();
+    part_b[k] = rows(r, k).colwise().squaredNorm().transpose().array();
+  };
+  ParallelFor(np, threads, precondition);
+  p = z;
+  Eigen::Array3d rz = sum(part_a);
+  Eigen::Array3d rr = sum(part_b);
   for (int it = 0; it < max_iterations; ++it) {
-    if ((r.colwise().squaredNorm().transpose().array() / b2).sqrt().maxCoeff() < tolerance) return it;
-    const Eigen::MatrixX3d q = a * p;
-    const Eigen::Array3d pq = (p.array() * q.array()).colwise().sum().transpose();
+    if ((rr / b2).sqrt().maxCoeff() < tolerance) return it;
+    ParallelFor(np, threads, [&](int k) {
+      rows(q, k) = h.middleRows(parts[k].first, parts[k].second - parts[k].first) * p;
+      part_a[k] = (rows(p, k).array() * rows(q, k).array()).colwise().sum().transpose();
+    });
+    const Eigen::Array3d pq = sum(part_a);
     const Eigen::Array3d alpha = (pq > 0).select(rz / pq, 0.0);
-    *x += p * alpha.matrix().asDiagonal();
-    r -= q * alpha.matrix().asDiagonal();
-    z = pre.solve(r);
-    const Eigen::Array3d rz_new = (r.array() * z.array()).colwise().sum().transpose();
+    ParallelFor(np, threads, [&](int k) {
+      rows(*x, k) += rows(p, k) * alpha.matrix().asDiagonal();
+      rows(r, k) -= rows(q, k) * alpha.matrix().asDiagonal();
+      precondition(k);
+    });
+    const Eigen::Array3d rz_new = sum(part_a);
+    rr = sum(part_b);
     const Eigen::Array3d beta = (rz > 0).select(rz_new / rz, 0.0);
-    p = z + p * beta.matrix().asDiagonal();
+    ParallelFor(np, threads,
+                [&](int k) { rows(p, k) = rows(z, k) + rows(p, k) * beta.matrix().asDiagonal(); });
     rz = rz_new;
   }
   return -1;
@@ -199,7 +236,8 @@ std::vector<std::pair<int, int>> HoleFiller::Windows(int num_frames, int window,
   return out;
 }
 
-HoleFiller::WindowSolution HoleFiller::SolveWindow(const DisplacementField& f, int first, int last) const {
+HoleFiller::WindowSolution HoleFiller::SolveWindow(const DisplacementField& f, int first, int last,
+                                                   int threads) const {
   const auto t0 = Clock::now();
   const int n = num_vertices();
   const int len = last - first;
@@ -238,10 +276,13 @@ HoleFiller::WindowSolution HoleFiller::SolveWindow(const DisplacementField& f, i
   }
 
   // Unknowns: the free entries of non-zero components.
+  // Numbered vertex by vertex (each vertex's free frames consecutive): the
+  // temporal blocks of H_ff are banded blocks on its diagonal, and CG's
+  // products run over nearby memory (3.9 → 3.0 s on a 2821-vertex window).
   std::vector<int> index(static_cast<size_t>(len) * n, -1);
   std::vector<int> free_k, free_i;
-  for (int k = 0; k < len; ++k) {
-    for (int i = 0; i < n; ++i) {
+  for (int i = 0; i < n; ++i) {
+    for (int k = 0; k < len; ++k) {
       if (f.is_observed(first + k, i)) {
         sol.xyz[3 * (static_cast<size_t>(k) * n + i) + 0] = f.at(first + k, i)[0];
         sol.xyz[3 * (static_cast<size_t>(k) * n + i) + 1] = f.at(first + k, i)[1];
@@ -314,26 +355,40 @@ HoleFiller::WindowSolution HoleFiller::SolveWindow(const DisplacementField& f, i
   Eigen::CholmodSupernodalLLT<Eigen::SparseMatrix<double>, Eigen::Lower> chol;
   if (options_.solver == HoleFillSolver::kAuto) direct = nf <= options_.direct_max_unknowns;
   if (!direct) {
-    // The per-vertex temporal blocks: banded, so their factor has no fill.
-    std::vector<Eigen::Triplet<double>> bt;
-    bt.reserve(static_cast<size_t>(nf) * 3);
-    for (int col = 0; col < nf; ++col) {
-      for (Eigen::SparseMatrix<double>::InnerIterator it(h, col); it; ++it) {
-        if (free_i[it.row()] == free_i[col]) bt.emplace_back(static_cast<int>(it.row()), col, it.value());
+    // The per-vertex temporal blocks, in kPcgParts parts of whole vertices:
+    // banded, so their factors have no fill.
+    std::vector<std::pair<int, int>> parts;
+    for (int k = 0; k < kPcgParts; ++k) {
+      int begin = parts.empty() ? 0 : parts.back().second;
+      int end = static_cast<int>(static_cast<long long>(nf) * (k + 1) / kPcgParts);
+      while (end > begin && end < nf && free_i[end] == free_i[end - 1]) ++end;
+      if (k == kPcgParts - 1) end = nf;
+      if (end > begin) parts.push_back({begin, end});
+    }
+    std::vector<std::unique_ptr<BlockFactor>> pre;
+    for (const auto& [begin, end] : parts) {
+      std::vector<Eigen::Triplet<double>> bt;
+      bt.reserve(static_cast<size_t>(end - begin) * 3);
+      for (int col = begin; col < end; ++col) {
+        for (Eigen::SparseMatrix<double>::InnerIterator it(h, col); it; ++it) {
+          if (free_i[it.row()] == free_i[col])
+            bt.emplace_back(static_cast<int>(it.row()) - begin, col - begin, it.value());
+        }
+      }
+      Eigen::SparseMatrix<double> blocks(end - begin, end - begin);
+      blocks.setFromTriplets(bt.begin(), bt.end());
+      pre.push_back(std::make_unique<BlockFactor>());
+      pre.back()->compute(blocks);
+      if (pre.back()->info() != Eigen::Success) {
+        throw Error("hole fill: CHOLMOD could not factor the temporal blocks of frames " +
+                    std::to_string(first) + ".." + std::to_string(last - 1) + " (not positive definite)");
       }
     }
-    Eigen::SparseMatrix<double> blocks(nf, nf);
-    blocks.setFromTriplets(bt.begin(), bt.end());
-    Eigen::CholmodSimplicialLLT<Eigen::SparseMatrix<double>, Eigen::Lower> pre;
-    pre.compute(blocks);
+    const RowMajorSparse full = h.selfadjointView<Eigen::Lower>();
     const auto t2 = Clock::now();
     sol.factor_s = Seconds(t1, t2);
-    if (pre.info() != Eigen::Success) {
-      throw Error("hole fill: CHOLMOD could not factor the temporal blocks of frames " +
-                  std::to_string(first) + ".." + std::to_string(last - 1) + " (not positive definite)");
-    }
-    sol.pcg_iterations =
-        PreconditionedCg(h, pre, rhs, options_.pcg_tolerance, options_.pcg_max_iterations, &x);
+    sol.pcg_iterations = PreconditionedCg(full, parts, pre, rhs, options_.pcg_tolerance,
+                                          options_.pcg_max_iterations, threads, &x);
     sol.solve_s = Seconds(t2, Clock::now());
     if (sol.pcg_iterations < 0) {
       direct = true;  // did not converge: solve it exactly
@@ -400,10 +455,12 @@ DisplacementField HoleFiller::Fill(const DisplacementField& field, HoleFillRepor
   for (size_t w0 = 0; w0 < windows.size(); w0 += batch) {
     const size_t w1 = std::min(windows.size(), w0 + batch);
     std::vector<WindowSolution> sols(w1 - w0);
+    // Threads the batch leaves over run inside each window's PCG.
+    const int inner_threads = std::max(1, options_.num_threads / static_cast<int>(w1 - w0));
     std::vector<std::exception_ptr> errors(w1 - w0);
     auto run = [&](size_t w) {
       try {
-        sols[w - w0] = SolveWindow(field, windows[w].first, windows[w].second);
+        sols[w - w0] = SolveWindow(field, windows[w].first, windows[w].second, inner_threads);
       } catch (...) {
         errors[w - w0] = std::current_exception();
       }

@@ -91,9 +91,11 @@ struct HoleFillOptions {
   // coordinate) of a window solved directly.
   HoleFillSolver solver = HoleFillSolver::kAuto;
   int direct_max_unknowns = 30000;
-  // PCG stops at this residual ‖r‖/‖b‖ per coordinate (1e-9: ~1e-5 mm on
-  // the tests' fields), or after pcg_max_iterations (then: a direct solve).
-  double pcg_tolerance = 1e-9;
+  // PCG stops at this residual ‖r‖/‖b‖ per coordinate, or after
+  // pcg_max_iterations (then: a direct solve). 1e-6: within 0.02 mm (p99
+  // 0.008 mm) of the 1e-9 solution on a 2821-vertex studio window, in 48
+  // iterations instead of 122; 1e-9: ~1e-5 mm.
+  double pcg_tolerance = 1e-6;
   int pcg_max_iterations = 2000;
 
   bool Check(std::string* error) const;
@@ -154,7 +156,7 @@ class HoleFiller {
 
  private:
   struct WindowSolution;
-  WindowSolution SolveWindow(const DisplacementField& field, int first, int last) const;
+  WindowSolution SolveWindow(const DisplacementField& field, int first, int last, int threads) const;
 
   HoleFillOptions options_;
   Eigen::SparseMatrix<double> spatial_;  // S (column-major, symmetric)

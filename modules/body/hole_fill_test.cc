@@ -228,6 +228,7 @@ TEST(HoleFill, PcgAgreesWithTheDirectSolve) {
     HoleFillReport rd, rp;
     const DisplacementField d = HoleFiller(c.laplacian, o).Fill(c.observed, &rd);
     o.solver = HoleFillSolver::kPcg;
+    o.pcg_tolerance = 1e-9;
     const DisplacementField p = HoleFiller(c.laplacian, o).Fill(c.observed, &rp);
     EXPECT_EQ(rd.direct_windows, 1);
     EXPECT_EQ(rp.pcg_windows, 1);

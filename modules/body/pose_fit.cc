@@ -3,11 +3,13 @@
 #include <ceres/ceres.h>
 
 #include <Eigen/SVD>
+#include <algorithm>
 #include <cmath>
+#include <map>
 #include <memory>
-#include <set>
 
 #include "util/error.h"
+#include "util/parallel.h"
 
 namespace suitcap {
 namespace {
@@ -42,8 +44,8 @@ struct PoseState {
   const ActorModel* model = nullptr;
   std::vector<double> params;
   JointWorld world;
-  std::vector<Eigen::Matrix3d> parent_rotation;  // Rw of each joint's parent (I for the root)
-  std::vector<Eigen::Matrix3d> left_jacobian;
+  // Rw_parent(j) · J_l(θ_j): ∂(rotation of j's subtree about p_j) / ∂θ_j.
+  std::vector<Eigen::Matrix3d> rotation_jacobian;
 
   double* translation() { return params.data(); }
   double* rotation(int j) { return params.data() + 3 + 3 * j; }
@@ -59,12 +61,11 @@ struct PoseState {
     const ActorPose p = Pose();
     world = PoseJoints(*model, p);
     const int m = model->num_joints();
-    parent_rotation.resize(m);
-    left_jacobian.resize(m);
+    rotation_jacobian.resize(m);
     for (int j = 0; j < m; ++j) {
       const int par = model->joints()[j].parent;
-      parent_rotation[j] = par < 0 ? Eigen::Matrix3d::Identity() : world.rotation[par];
-      left_jacobian[j] = LeftJacobian(p.rotations[j]);
+      const Eigen::Matrix3d lj = LeftJacobian(p.rotations[j]);
+      rotation_jacobian[j] = par < 0 ? lj : Eigen::Matrix3d(world.rotation[par] * lj);
     }
   }
 };
@@ -81,31 +82,29 @@ class PoseCallback : public ceres::EvaluationCallback {
   PoseState* s_;
 };
 
-// r = Σ_j w_j (Rw_j (ṽ − J_j) + o_j) − x; blocks: t, then θ_b for every joint
-// b that is an ancestor-or-self of a joint influencing the vertex.
-class PointCost : public ceres::CostFunction {
+// Points that depend on the same parameter blocks [t, θ_b for every joint b
+// that is an ancestor-or-self of a joint influencing the point], in one
+// residual block: a few dozen blocks per frame instead of one per point, so
+// that Ceres' block-sparse normal equations run on large dense blocks.
+//
+// Point a's residual is r_a = Σ_j w_j (Rw_j (ṽ_a − J_j) + o_j) − x_a. With a
+// Huber scale δ > 0 the block returns the robustified residual
+// r̃_a = g(s_a) r_a, s_a = ‖r_a‖², g = sqrt(ρ(s)/s), ρ Ceres' HuberLoss(δ)
+// (ρ = s for s ≤ δ², 2δ√s − δ² beyond), so ‖r̃_a‖² = ρ(s_a): the cost is the
+// per-point Huber cost exactly, and the Jacobian is the exact one of r̃
+// (∂r̃ = (g I + 2 g'(s) r rᵀ) ∂r).
+class PointGroupCost : public ceres::CostFunction {
  public:
-  PointCost(const PoseState* s, int vertex, const Eigen::Vector3d& x, std::vector<int> blocks)
-      : s_(s), x_(x), blocks_(std::move(blocks)) {
-    const ActorModel& m = *s->model;
-    rest_ = m.rest_vertices().row(vertex).transpose();
-    for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(m.weights(), vertex); it; ++it) {
-      if (it.value() != 0) influences_.push_back({static_cast<int>(it.col()), it.value()});
-    }
-    // For each block b: the influences whose joint descends from b.
-    for (int b : blocks_) {
-      std::vector<int> under;
-      for (size_t k = 0; k < influences_.size(); ++k) {
-        for (int j = influences_[k].first; j >= 0; j = m.joints()[j].parent) {
-          if (j == b) {
-            under.push_back(static_cast<int>(k));
-            break;
-          }
-        }
-      }
-      below_.push_back(std::move(under));
-    }
-    set_num_residuals(3);
+  struct Point {
+    Eigen::Vector3d rest;
+    Eigen::Vector3d x;
+    std::vector<std::pair<int, double>> influences;  // (joint, weight), weight > 0
+    std::vector<std::vector<int>> below;             // per block: the influences whose joint descends from it
+  };
+
+  PointGroupCost(const PoseState* s, std::vector<Point> points, std::vector<int> blocks, double huber_mm)
+      : s_(s), points_(std::move(points)), blocks_(std::move(blocks)), huber_(huber_mm) {
+    set_num_residuals(3 * static_cast<int>(points_.size()));
     mutable_parameter_block_sizes()->assign(1 + blocks_.size(), 3);
   }
 
@@ -113,39 +112,59 @@ class PointCost : public ceres::CostFunction {
     // The parameter values are the user's blocks; the callback has already
     // turned them into joint transforms.
     const ActorModel& m = *s_->model;
-    Eigen::Vector3d r = -x_;
-    double wsum = 0;
-    q_.resize(influences_.size());
-    for (size_t k = 0; k < influences_.size(); ++k) {
-      const auto [j, w] = influences_[k];
-      q_[k] = s_->world.rotation[j] * (rest_ - m.joints()[j].rest_mm) + s_->world.position[j];
-      r += w * q_[k];
-      wsum += w;
-    }
-    Eigen::Vector3d::Map(residuals) = r;
-    if (jacobians == nullptr) return true;
-    if (jacobians[0] != nullptr) {
-      Mat3Map{jacobians[0]} = wsum * Eigen::Matrix3d::Identity();
-    }
-    for (size_t bi = 0; bi < blocks_.size(); ++bi) {
-      if (jacobians[bi + 1] == nullptr) continue;
-      const int b = blocks_[bi];
-      Eigen::Matrix3d sk = Eigen::Matrix3d::Zero();
-      for (int k : below_[bi]) sk += influences_[k].second * Skew(q_[k] - s_->world.position[b]);
-      Mat3Map{jacobians[bi + 1]} = -sk * s_->parent_rotation[b] * s_->left_jacobian[b];
+    const JointWorld& w = s_->world;
+    const int nb = static_cast<int>(blocks_.size());
+    for (size_t a = 0; a < points_.size(); ++a) {
+      const Point& p = points_[a];
+      Eigen::Vector3d r = -p.x;
+      double wsum = 0;
+      q_.resize(p.influences.size());
+      for (size_t k = 0; k < p.influences.size(); ++k) {
+        const auto [j, wt] = p.influences[k];
+        q_[k] = w.rotation[j] * (p.rest - m.joints()[j].rest_mm) + w.position[j];
+        r += wt * q_[k];
+        wsum += wt;
+      }
+      // Huber: g and C = g I + 2 g' r rᵀ (identity inside the quadratic zone).
+      const double sq = r.squaredNorm();
+      double g = 1;
+      Eigen::Matrix3d c = Eigen::Matrix3d::Identity();
+      const bool robust = huber_ > 0 && sq > huber_ * huber_;
+      if (robust) {
+        const double n = std::sqrt(sq);
+        const double rho_over_s = 2 * huber_ / n - huber_ * huber_ / sq;
+        g = std::sqrt(rho_over_s);
+        // d(ρ/s)/ds = −δ s^(−3/2) + δ² s^(−2); g' = that / (2g).
+        const double dg = (-huber_ / (sq * n) + huber_ * huber_ / (sq * sq)) / (2 * g);
+        c = g * Eigen::Matrix3d::Identity() + 2 * dg * r * r.transpose();
+      }
+      Eigen::Vector3d::Map(residuals + 3 * a) = g * r;
+      if (jacobians == nullptr) continue;
+      // Row-major (3n x 3) blocks: point a's rows start at 9a.
+      if (jacobians[0] != nullptr) Mat3Map{jacobians[0] + 9 * a} = wsum * c;
+      for (int bi = 0; bi < nb; ++bi) {
+        if (jacobians[bi + 1] == nullptr) continue;
+        const int b = blocks_[bi];
+        // ∂r/∂θ_b = −[Σ_k w_k (q_k − p_b)]_× Rw_parent(b) J_l(θ_b) over the influences below b.
+        Eigen::Vector3d arm = Eigen::Vector3d::Zero();
+        for (int k : p.below[bi]) arm += p.influences[k].second * (q_[k] - w.position[b]);
+        const Eigen::Matrix3d jb = -Skew(arm) * s_->rotation_jacobian[b];
+        if (robust) {
+          Mat3Map{jacobians[bi + 1] + 9 * a} = c * jb;
+        } else {
+          Mat3Map{jacobians[bi + 1] + 9 * a} = jb;
+        }
+      }
     }
     return true;
   }
 
  private:
   const PoseState* s_;
-  Eigen::Vector3d x_;
-  Eigen::Vector3d rest_;
+  std::vector<Point> points_;
   std::vector<int> blocks_;
-  std::vector<std::pair<int, double>> influences_;
-  std::vector<std::vector<int>> below_;
-  mutable std::vector<Eigen::Vector3d>
-      q_;  // scratch (one cost per residual block: no sharing across threads)
+  double huber_;
+  mutable std::vector<Eigen::Vector3d> q_;  // scratch (one problem per thread: no sharing)
 };
 
 // sqrt(λ) (θ − θ⁰).
@@ -166,12 +185,17 @@ class PriorCost : public ceres::SizedCostFunction<3, 3> {
 };
 
 // The Ceres problem of one frame's fit: parameter blocks [t, θ_0, ...] in
-// `state`, one residual block per point (`point_blocks`), priors.
+// `state`, the points in groups of at most kGroupSize sharing their parameter
+// blocks (`groups`: the point indices of each residual block, in order),
+// priors.
 struct PoseProblem {
+  static constexpr size_t kGroupSize = 32;
+
   PoseState state;
   PoseCallback callback{&state};
   std::unique_ptr<ceres::Problem> problem;
   std::vector<ceres::ResidualBlockId> point_blocks;
+  std::vector<std::vector<int>> groups;
 
   PoseProblem(const ActorModel& model, const std::vector<int>& vertices, const Eigen::MatrixX3d& points,
               const ActorPose& start, double huber_mm, double pose_prior) {
@@ -185,24 +209,61 @@ struct PoseProblem {
     problem = std::make_unique<ceres::Problem>(po);
     problem->AddParameterBlock(state.translation(), 3);
     for (int j = 0; j < m; ++j) problem->AddParameterBlock(state.rotation(j), 3);
-    // One Huber loss object per residual block (the problem owns each).
+
+    // Each point's blocks: the ancestors-or-self of its influencing joints
+    // (a bit set over the joints), then the points grouped by that set.
+    std::map<std::vector<bool>, std::vector<int>> by_blocks;
     std::vector<bool> used(m, false);
     for (size_t k = 0; k < vertices.size(); ++k) {
-      std::set<int> anc;
+      std::vector<bool> anc(m, false);
       for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(model.weights(), vertices[k]); it;
            ++it) {
         if (it.value() == 0) continue;
-        for (int j = static_cast<int>(it.col()); j >= 0; j = model.joints()[j].parent) anc.insert(j);
+        for (int j = static_cast<int>(it.col()); j >= 0 && !anc[j]; j = model.joints()[j].parent)
+          anc[j] = true;
       }
-      std::vector<int> blocks(anc.begin(), anc.end());
+      by_blocks[anc].push_back(static_cast<int>(k));
+    }
+    for (const auto& [anc, members] : by_blocks) {
+      std::vector<int> blocks;
+      for (int j = 0; j < m; ++j) {
+        if (anc[j]) {
+          blocks.push_back(j);
+          used[j] = true;
+        }
+      }
       std::vector<double*> ptrs = {state.translation()};
-      for (int b : blocks) {
-        ptrs.push_back(state.rotation(b));
-        used[b] = true;
+      for (int b : blocks) ptrs.push_back(state.rotation(b));
+      for (size_t first = 0; first < members.size(); first += kGroupSize) {
+        const size_t last = std::min(members.size(), first + kGroupSize);
+        std::vector<PointGroupCost::Point> pts;
+        for (size_t e = first; e < last; ++e) {
+          const int k = members[e];
+          PointGroupCost::Point p;
+          p.rest = model.rest_vertices().row(vertices[k]).transpose();
+          p.x = points.row(k).transpose();
+          for (Eigen::SparseMatrix<double, Eigen::RowMajor>::InnerIterator it(model.weights(), vertices[k]);
+               it; ++it) {
+            if (it.value() != 0) p.influences.push_back({static_cast<int>(it.col()), it.value()});
+          }
+          for (int b : blocks) {
+            std::vector<int> under;
+            for (size_t i = 0; i < p.influences.size(); ++i) {
+              for (int j = p.influences[i].first; j >= 0; j = model.joints()[j].parent) {
+                if (j == b) {
+                  under.push_back(static_cast<int>(i));
+                  break;
+                }
+              }
+            }
+            p.below.push_back(std::move(under));
+          }
+          pts.push_back(std::move(p));
+        }
+        groups.emplace_back(members.begin() + first, members.begin() + last);
+        point_blocks.push_back(problem->AddResidualBlock(
+            new PointGroupCost(&state, std::move(pts), blocks, huber_mm), nullptr, ptrs));
       }
-      point_blocks.push_back(
-          problem->AddResidualBlock(new PointCost(&state, vertices[k], points.row(k).transpose(), blocks),
-                                    huber_mm > 0 ? new ceres::HuberLoss(huber_mm) : nullptr, ptrs));
     }
     for (int j = 0; j < m; ++j) {
       if (pose_prior > 0) {
@@ -256,7 +317,7 @@ bool PoseFitOptions::Check(std::string* error) const {
 
 Eigen::VectorXd PoseFitResiduals(const ActorModel& model, const std::vector<int>& vertices,
                                  const Eigen::MatrixX3d& points, const ActorPose& pose,
-                                 Eigen::MatrixXd* jacobian) {
+                                 Eigen::MatrixXd* jacobian, double huber_mm) {
   CheckPoints(model, vertices, points, "PoseFitResiduals");
   const int m = model.num_joints();
   if (static_cast<int>(pose.rotations.size()) != m)
@@ -265,30 +326,64 @@ Eigen::VectorXd PoseFitResiduals(const ActorModel& model, const std::vector<int>
     if (jacobian != nullptr) jacobian->resize(0, 3 + 3 * m);
     return Eigen::VectorXd();
   }
-  PoseProblem pp(model, vertices, points, pose, 0, 0);
+  PoseProblem pp(model, vertices, points, pose, huber_mm, 0);
   ceres::Problem::EvaluateOptions eo;
-  eo.apply_loss_function = false;
   eo.residual_blocks = pp.point_blocks;
   eo.parameter_blocks.push_back(pp.state.translation());
   for (int j = 0; j < m; ++j) eo.parameter_blocks.push_back(pp.state.rotation(j));
   std::vector<double> residuals;
   ceres::CRSMatrix crs;
   pp.problem->Evaluate(eo, nullptr, &residuals, nullptr, jacobian != nullptr ? &crs : nullptr);
+  // Rows come group by group; put them back in `vertices` order.
+  std::vector<int> row_of_point(vertices.size());
+  int row = 0;
+  for (const std::vector<int>& g : pp.groups) {
+    for (int k : g) {
+      row_of_point[k] = row;
+      row += 3;
+    }
+  }
+  Eigen::VectorXd out(3 * vertices.size());
+  for (size_t k = 0; k < vertices.size(); ++k)
+    for (int c = 0; c < 3; ++c) out[3 * k + c] = residuals[row_of_point[k] + c];
   if (jacobian != nullptr) {
     jacobian->setZero(crs.num_rows, crs.num_cols);
-    for (int r = 0; r < crs.num_rows; ++r)
-      for (int e = crs.rows[r]; e < crs.rows[r + 1]; ++e) (*jacobian)(r, crs.cols[e]) = crs.values[e];
+    for (size_t k = 0; k < vertices.size(); ++k) {
+      for (int c = 0; c < 3; ++c) {
+        const int r = row_of_point[k] + c;
+        for (int e = crs.rows[r]; e < crs.rows[r + 1]; ++e)
+          (*jacobian)(3 * k + c, crs.cols[e]) = crs.values[e];
+      }
+    }
   }
-  return Eigen::Map<const Eigen::VectorXd>(residuals.data(), static_cast<Eigen::Index>(residuals.size()));
+  return out;
+}
+
+double PoseFitCost(const ActorModel& model, const std::vector<int>& vertices, const Eigen::MatrixX3d& points,
+                   const ActorPose& pose, double huber_mm) {
+  CheckPoints(model, vertices, points, "PoseFitCost");
+  if (static_cast<int>(pose.rotations.size()) != model.num_joints())
+    throw Error("PoseFitCost: pose and model joints differ");
+  if (vertices.empty()) return 0;
+  PoseProblem pp(model, vertices, points, pose, huber_mm, 0);
+  ceres::Problem::EvaluateOptions eo;
+  eo.residual_blocks = pp.point_blocks;
+  double cost = 0;
+  pp.problem->Evaluate(eo, &cost, nullptr, nullptr, nullptr);
+  return cost;
 }
 
 double PoseRmsMm(const ActorModel& model, const ActorPose& pose, const std::vector<int>& vertices,
                  const Eigen::MatrixX3d& points) {
   CheckPoints(model, vertices, points, "PoseRmsMm");
   if (vertices.empty()) return 0;
-  const Eigen::MatrixX3d v = Skin(model, pose);
+  const std::vector<Eigen::Affine3d> a = SkinningTransforms(model, pose);
   double s = 0;
-  for (size_t k = 0; k < vertices.size(); ++k) s += (v.row(vertices[k]) - points.row(k)).squaredNorm();
+  for (size_t k = 0; k < vertices.size(); ++k) {
+    const Eigen::Vector3d v =
+        BlendedTransform(model, a, vertices[k]) * model.rest_vertices().row(vertices[k]).transpose();
+    s += (v - points.row(k).transpose()).squaredNorm();
+  }
   return std::sqrt(s / vertices.size());
 }
 
@@ -341,7 +436,14 @@ PoseFitResult FitPose(const ActorModel& model, const std::vector<int>& vertices,
   PoseState& state = pp.state;
 
   ceres::Solver::Options so;
-  so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
+  // Block-sparse normal equations: the point groups touch a few joints each
+  // (2.8x faster than the dense ones on ~1000 points, 16 joints).
+  if (ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::EIGEN_SPARSE)) {
+    so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+    so.sparse_linear_algebra_library_type = ceres::EIGEN_SPARSE;
+  } else {
+    so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
+  }
   so.max_num_iterations = options.max_iterations;
   so.num_threads = options.num_threads;
   so.logging_type = ceres::SILENT;
@@ -356,6 +458,57 @@ PoseFitResult FitPose(const ActorModel& model, const std::vector<int>& vertices,
   result.converged = summary.termination_type == ceres::CONVERGENCE;
   result.rms_mm = PoseRmsMm(model, result.pose, vertices, points);
   return result;
+}
+
+bool PoseTrackOptions::Check(std::string* error) const {
+  if (!fit.Check(error)) return false;
+  if (min_points < 1) {
+    *error = "'min_points': must be >= 1";
+    return false;
+  }
+  if (chunk_frames < 1) {
+    *error = "'pose_chunk': must be >= 1";
+    return false;
+  }
+  if (num_threads < 1) {
+    *error = "'threads': must be >= 1";
+    return false;
+  }
+  return true;
+}
+
+PoseTrack TrackPoses(const ActorModel& model, const std::vector<std::vector<int>>& vertices,
+                     const std::vector<Eigen::MatrixX3d>& points, const PoseTrackOptions& options) {
+  std::string err;
+  if (!options.Check(&err)) throw Error("pose tracking option " + err);
+  if (vertices.size() != points.size()) {
+    throw Error("TrackPoses: " + std::to_string(vertices.size()) + " id lists for " +
+                std::to_string(points.size()) + " point lists");
+  }
+  const int kf = static_cast<int>(vertices.size());
+  PoseTrack track;
+  track.fits.resize(kf);
+  track.fitted.assign(kf, 0);
+  for (PoseFitResult& r : track.fits) r.pose = ActorPose::Identity(model.num_joints());
+  PoseFitOptions fo = options.fit;
+  fo.num_threads = 1;
+  const int chunks = (kf + options.chunk_frames - 1) / options.chunk_frames;
+  ParallelFor(chunks, options.num_threads, [&](int c) {
+    bool have_prev = false;
+    ActorPose prev;
+    for (int f = c * options.chunk_frames; f < std::min(kf, (c + 1) * options.chunk_frames); ++f) {
+      if (static_cast<int>(vertices[f].size()) < options.min_points) continue;
+      ActorPose start = RigidStartPose(model, vertices[f], points[f]);
+      if (have_prev &&
+          PoseRmsMm(model, prev, vertices[f], points[f]) <= PoseRmsMm(model, start, vertices[f], points[f]))
+        start = prev;
+      track.fits[f] = FitPose(model, vertices[f], points[f], start, fo);
+      track.fitted[f] = 1;
+      prev = track.fits[f].pose;
+      have_prev = true;
+    }
+  });
+  return track;
 }
 
 }  // namespace suitcap

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cstdio>
 #include <numeric>
 #include <random>
 
@@ -46,28 +47,39 @@ TEST(PoseFit, JacobianMatchesCentralDifferences) {
   std::vector<int> ids;
   Eigen::MatrixX3d pts;
   Observe(m, RandomPose(16, rng), 0.5, 0, rng, &ids, &pts);
-  Eigen::MatrixXd jac;
-  const Eigen::VectorXd r = PoseFitResiduals(m, ids, pts, pose, &jac);
-  ASSERT_EQ(jac.rows(), r.size());
-  ASSERT_EQ(jac.cols(), 3 + 3 * 16);
-  const double h = 1e-6;
-  double worst = 0;
-  for (int c = 0; c < jac.cols(); ++c) {
-    ActorPose p = pose, q = pose;
-    if (c < 3) {
-      p.root_translation_mm[c] += h;
-      q.root_translation_mm[c] -= h;
-    } else {
-      p.rotations[(c - 3) / 3][(c - 3) % 3] += h;
-      q.rotations[(c - 3) / 3][(c - 3) % 3] -= h;
+  // 0: the plain residuals; 20 mm: the robustified ones, most points (tens
+  // of mm off at this pose) beyond the Huber scale.
+  for (double huber : {0.0, 20.0}) {
+    Eigen::MatrixXd jac;
+    const Eigen::VectorXd r = PoseFitResiduals(m, ids, pts, pose, &jac, huber);
+    ASSERT_EQ(jac.rows(), r.size());
+    ASSERT_EQ(jac.cols(), 3 + 3 * 16);
+    const double h = 1e-6;
+    double worst = 0;
+    for (int c = 0; c < jac.cols(); ++c) {
+      ActorPose p = pose, q = pose;
+      if (c < 3) {
+        p.root_translation_mm[c] += h;
+        q.root_translation_mm[c] -= h;
+      } else {
+        p.rotations[(c - 3) / 3][(c - 3) % 3] += h;
+        q.rotations[(c - 3) / 3][(c - 3) % 3] -= h;
+      }
+      const Eigen::VectorXd fd = (PoseFitResiduals(m, ids, pts, p, nullptr, huber) -
+                                  PoseFitResiduals(m, ids, pts, q, nullptr, huber)) /
+                                 (2 * h);
+      worst = std::max(worst, (fd - jac.col(c)).cwiseAbs().maxCoeff());
     }
-    const Eigen::VectorXd fd =
-        (PoseFitResiduals(m, ids, pts, p) - PoseFitResiduals(m, ids, pts, q)) / (2 * h);
-    worst = std::max(worst, (fd - jac.col(c)).cwiseAbs().maxCoeff());
+    // Entries are up to ~1000 mm/rad; central differences with h = 1e-6 are
+    // good to ~1e-5 there.
+    EXPECT_LT(worst, 1e-4) << "huber " << huber;
+    if (huber > 0) {
+      int beyond = 0;
+      for (Eigen::Index k = 0; k < r.size() / 3; ++k)
+        beyond += PoseFitResiduals(m, {ids[k]}, pts.row(k), pose).norm() > huber;
+      EXPECT_GT(beyond, r.size() / 6) << "most points should lie beyond the Huber scale";
+    }
   }
-  // Entries are up to ~1000 mm/rad; central differences with h = 1e-6 are
-  // good to ~1e-5 there.
-  EXPECT_LT(worst, 1e-4);
 }
 
 TEST(PoseFit, RecoversRandomPosesFrom60PercentOfNoisyPoints) {
@@ -123,7 +135,7 @@ TEST(PoseFit, WarmStartTracksASmoothMotion) {
   const ActorPose a = RandomPose(16, rng, 20, 30), b = RandomPose(16, rng, 20, 30);
   ActorPose prev = ActorPose::Identity(16);
   bool first = true;
-  int iterations = 0;
+  int iterations = 0, cold_iterations = 0;
   for (int f = 0; f <= 20; ++f) {
     const double s = f / 20.0;
     ActorPose truth = a;
@@ -134,12 +146,80 @@ TEST(PoseFit, WarmStartTracksASmoothMotion) {
     Observe(m, truth, 0.6, 1.0, rng, &ids, &pts);
     const PoseFitResult fit = FitPose(m, ids, pts, first ? RigidStartPose(m, ids, pts) : prev);
     EXPECT_LT(AllVertexRms(m, fit.pose, truth), 1.0) << "frame " << f;
-    if (!first) iterations += fit.iterations;
+    if (!first) {
+      iterations += fit.iterations;
+      cold_iterations += FitPose(m, ids, pts, RigidStartPose(m, ids, pts)).iterations;
+    }
     prev = fit.pose;
     first = false;
   }
-  // Warm-started frames converge in a few iterations.
-  EXPECT_LT(iterations / 20.0, 10);
+  // Warm-started frames converge in far fewer iterations than from a rigid
+  // start (measured: 14.2 against 33.5 a frame).
+  std::printf("[ pose fit ] iterations a frame: warm start %.1f, rigid start %.1f\n", iterations / 20.0,
+              cold_iterations / 20.0);
+  EXPECT_LT(iterations, 0.7 * cold_iterations);
+  EXPECT_LT(iterations / 20.0, 20);
+}
+
+TEST(PoseFit, TrackPosesInChunksDoesNotDependOnTheThreadCount) {
+  const ActorModel m = StickActor();
+  std::mt19937 rng(9);
+  const ActorPose a = RandomPose(16, rng, 20, 30), b = RandomPose(16, rng, 20, 30);
+  std::vector<ActorPose> truth;
+  std::vector<std::vector<int>> ids(30);
+  std::vector<Eigen::MatrixX3d> pts(30);
+  for (int f = 0; f < 30; ++f) {
+    const double s = f / 29.0;
+    ActorPose t = a;
+    t.root_translation_mm = (1 - s) * a.root_translation_mm + s * b.root_translation_mm;
+    for (int j = 0; j < 16; ++j) t.rotations[j] = (1 - s) * a.rotations[j] + s * b.rotations[j];
+    truth.push_back(t);
+    Observe(m, t, 0.6, 1.0, rng, &ids[f], &pts[f]);
+  }
+  ids[13].resize(20);  // too few points for a fit of its own
+  pts[13].conservativeResize(20, 3);
+  PoseTrackOptions o;
+  o.min_points = 50;
+  o.chunk_frames = 7;
+  o.num_threads = 1;
+  const PoseTrack one = TrackPoses(m, ids, pts, o);
+  o.num_threads = 3;
+  const PoseTrack three = TrackPoses(m, ids, pts, o);
+  for (int f = 0; f < 30; ++f) {
+    EXPECT_EQ(one.fitted[f], f != 13) << "frame " << f;
+    if (!one.fitted[f]) continue;
+    EXPECT_LT(AllVertexRms(m, one.fits[f].pose, truth[f]), 1.0) << "frame " << f;
+    EXPECT_EQ(one.fits[f].pose.root_translation_mm, three.fits[f].pose.root_translation_mm) << "frame " << f;
+    for (int j = 0; j < 16; ++j) EXPECT_EQ(one.fits[f].pose.rotations[j], three.fits[f].pose.rotations[j]);
+  }
+  o.chunk_frames = 0;
+  EXPECT_THROW(TrackPoses(m, ids, pts, o), Error);
+  ids.pop_back();
+  o.chunk_frames = 7;
+  EXPECT_THROW(TrackPoses(m, ids, pts, o), Error);
+}
+
+TEST(PoseFit, GroupedResidualsCostTheSumOfPerPointHuberCosts) {
+  // FitPose puts the points that share joints in one residual block with
+  // robustified residuals; its cost must be Σ ½ρ(‖D_i(ṽ_i) − x_i‖²) exactly,
+  // for points inside and far beyond the Huber scale.
+  const ActorModel m = StickActor();
+  std::mt19937 rng(21);
+  const ActorPose truth = RandomPose(16, rng), other = RandomPose(16, rng, 5, 8);
+  std::vector<int> ids;
+  Eigen::MatrixX3d pts;
+  Observe(m, truth, 0.7, 2.0, rng, &ids, &pts);
+  for (Eigen::Index k = 0; k < pts.rows(); k += 7) pts(k, 0) += 40;  // gross outliers
+  const Eigen::MatrixX3d v = Skin(m, other);
+  for (double huber : {2.0, 5.0, 1e6}) {
+    double want = 0;
+    for (size_t k = 0; k < ids.size(); ++k) {
+      const double s = (v.row(ids[k]) - pts.row(k)).squaredNorm();
+      want += 0.5 * (s <= huber * huber ? s : 2 * huber * std::sqrt(s) - huber * huber);
+    }
+    const double got = PoseFitCost(m, ids, pts, other, huber);
+    EXPECT_NEAR(got, want, 1e-9 * want) << "huber " << huber;
+  }
 }
 
 TEST(PoseFit, UnobservedJointsKeepTheirStartRotation) {

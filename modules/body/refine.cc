@@ -4,13 +4,11 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <exception>
 #include <limits>
-#include <mutex>
 #include <nlohmann/json.hpp>
-#include <thread>
 
 #include "util/error.h"
+#include "util/parallel.h"
 
 namespace suitcap {
 namespace {
@@ -18,34 +16,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using SparseW = Eigen::SparseMatrix<double, Eigen::RowMajor>;
 constexpr double kInf = std::numeric_limits<double>::infinity();
-
-// Calls f(i) for i in [0, n) on `threads` threads (contiguous blocks, so the
-// work of one i never depends on the thread count); rethrows the first error.
-template <class F>
-void ParallelFor(int n, int threads, F&& f) {
-  threads = std::max(1, std::min(threads, n));
-  if (threads <= 1) {
-    for (int i = 0; i < n; ++i) f(i);
-    return;
-  }
-  std::exception_ptr failure;
-  std::mutex mutex;
-  std::vector<std::thread> pool;
-  for (int t = 0; t < threads; ++t) {
-    pool.emplace_back([&, t] {
-      try {
-        for (int i = static_cast<int>(static_cast<long long>(n) * t / threads);
-             i < static_cast<int>(static_cast<long long>(n) * (t + 1) / threads); ++i)
-          f(i);
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mutex);
-        if (!failure) failure = std::current_exception();
-      }
-    });
-  }
-  for (auto& th : pool) th.join();
-  if (failure) std::rethrow_exception(failure);
-}
 
 std::string FrameField(int k, const std::string& field) {
   return "refine frame " + std::to_string(k) + ": " + field;

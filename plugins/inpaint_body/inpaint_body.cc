@@ -48,13 +48,17 @@ class BodyInpainter : public Inpainter {
     // Huber scale of the pose fit (mm).
     double huber_mm = 5.0;
     // Prior keeping unobserved joints at their start rotation (mm² per rad²).
-    double pose_prior = 1.0;
+    double pose_prior = 100.0;
     // Levenberg–Marquardt iterations per frame.
     int max_iterations = 50;
     // Least labeled points for a frame's own pose fit (16 joints x 3 + 3
     // parameters: well below ~50 points the fit is underdetermined).
     int min_points = 50;
-    // Threads: Ceres residual evaluation and, for laplacian, windows.
+    // Frames fitted in chunks of this many, chunks in parallel (the first
+    // frame of a chunk starts from a rigid alignment, the others from the
+    // previous frame; the result does not depend on `threads`).
+    int pose_chunk = 25;
+    // Threads: pose-fit chunks and, for laplacian, hole-filling windows.
     int threads = 1;
 #ifdef SUITCAP_INPAINTER_LAPLACIAN
     // Paper w_T: weight of the temporal term (eq. 8).
@@ -77,12 +81,7 @@ class BodyInpainter : public Inpainter {
         *error = "'model': required: the actor-model JSON file (docs/body.md), e.g. model=actor.json";
         return false;
       }
-      PoseFitOptions p = FitOptions();
-      if (!p.Check(error)) return false;
-      if (min_points < 1) {
-        *error = "'min_points': must be >= 1";
-        return false;
-      }
+      if (!TrackOptions().Check(error)) return false;
 #ifdef SUITCAP_INPAINTER_LAPLACIAN
       SpatialEnergy e;
       if (!SpatialEnergyFromName(spatial, &e)) {
@@ -103,13 +102,15 @@ class BodyInpainter : public Inpainter {
       return true;
     }
 
-    PoseFitOptions FitOptions() const {
-      PoseFitOptions p;
-      p.huber_mm = huber_mm;
-      p.pose_prior = pose_prior;
-      p.max_iterations = max_iterations;
-      p.num_threads = threads;
-      return p;
+    PoseTrackOptions TrackOptions() const {
+      PoseTrackOptions t;
+      t.fit.huber_mm = huber_mm;
+      t.fit.pose_prior = pose_prior;
+      t.fit.max_iterations = max_iterations;
+      t.min_points = min_points;
+      t.chunk_frames = pose_chunk;
+      t.num_threads = threads;
+      return t;
     }
 #ifdef SUITCAP_INPAINTER_LAPLACIAN
     HoleFillOptions FillOptions() const {
@@ -133,7 +134,8 @@ class BodyInpainter : public Inpainter {
              "keeps unobserved joints at their start rotation (mm^2/rad^2)")
         .Add("max_iterations", &Options::max_iterations, "pose-fit iterations per frame")
         .Add("min_points", &Options::min_points, "least labeled points for a frame's own pose fit")
-        .Add("threads", &Options::threads, "threads (pose fit, hole-fill windows)");
+        .Add("pose_chunk", &Options::pose_chunk, "frames tracked in chunks of this many, chunks in parallel")
+        .Add("threads", &Options::threads, "threads (pose-fit chunks, hole-fill windows)");
 #ifdef SUITCAP_INPAINTER_LAPLACIAN
     b.Add("w_temporal", &Options::w_temporal, "paper w_T = 100: weight of the temporal term")
         .Add("window", &Options::window, "paper: 150-frame windows")
@@ -200,27 +202,14 @@ class BodyInpainter : public Inpainter {
       for (size_t k = 0; k < in.points[f].size(); ++k) pts[f].row(k) = in.points[f][k].xyz_mm.transpose();
     }
 
-    // Poses: fitted where there are enough points, warm-started along the
-    // sequence; borrowed from the nearest fitted frame elsewhere.
+    // Poses: fitted where there are enough points, tracked along the
+    // sequence in chunks (body/pose_fit.h TrackPoses); borrowed from the
+    // nearest fitted frames elsewhere.
+    const PoseTrack track = TrackPoses(m, ids, pts, o_.TrackOptions());
+    const std::vector<char>& fitted = track.fitted;
     std::vector<ActorPose> pose(kf);
-    std::vector<char> fitted(kf, 0);
-    const PoseFitOptions fo = o_.FitOptions();
-    bool have_prev = false;
-    ActorPose prev;
-    for (int f = 0; f < kf; ++f) {
-      if (static_cast<int>(ids[f].size()) < o_.min_points) continue;
-      ActorPose start = RigidStartPose(m, ids[f], pts[f]);
-      if (have_prev) {
-        // Warm start, unless the rigid alignment explains the points better
-        // (a fast turn, or the first frame after a long gap).
-        if (PoseRmsMm(m, prev, ids[f], pts[f]) <= PoseRmsMm(m, start, ids[f], pts[f])) start = prev;
-      }
-      pose[f] = FitPose(m, ids[f], pts[f], start, fo).pose;
-      fitted[f] = 1;
-      prev = pose[f];
-      have_prev = true;
-    }
-    if (!have_prev) {
+    for (int f = 0; f < kf; ++f) pose[f] = track.fits[f].pose;
+    if (std::find(fitted.begin(), fitted.end(), 1) == fitted.end()) {
       throw Error("no frame has at least min_points = " + std::to_string(o_.min_points) +
                   " labeled points: cannot fit the actor model's pose");
     }

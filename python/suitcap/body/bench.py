@@ -4,7 +4,9 @@
   frames when it has fewer — the cost depends on the point count per frame, not on the poses), ``--rounds``
   alternations, seconds per round and in all;
 * hole filling of one 150-frame window (the ``laplacian`` inpainter, all included: pose fits, unposing, the solve,
-  skinning) vs the ``lbs`` inpainter on the same frames, side by side in one run.
+  skinning) vs the ``lbs`` inpainter on the same frames, side by side in one run;
+* the window's sparse solve alone (eq. 8–10 on the inverse-skinned displacements: what the paper times at ~10 s),
+  with its unknowns, PCG iterations and seconds.
 
 Prints one line per figure and writes ``--json``.
 """
@@ -24,6 +26,38 @@ def _cycled(seq: SequencePoints, n: int) -> SequencePoints:
     k = len(seq)
     idx = [i % k for i in range(n)]
     return SequencePoints(list(range(n)), [seq.ids[i] for i in idx], [seq.xyz[i] for i in idx], seq.source)
+
+
+def _solve_alone(model_path: str, win: SequencePoints, threads: int) -> dict:
+    """The hole-filling solve of one window on its own: poses fitted, observations unposed (as the inpainter does,
+    observations displaced > 80 mm dropped), then ``_core.body_hole_fill`` timed."""
+    import numpy as np
+
+    from suitcap import _core
+
+    from .model import inverse_skin, read_model
+
+    with open(model_path, encoding="utf-8") as f:
+        text = f.read()
+    model = read_model(model_path)
+    frames = [(np.asarray(i, np.int64), np.asarray(x, float)) for i, x in zip(win.ids, win.xyz, strict=True)]
+    poses, _ = _core.body_fit_poses(text, frames, threads=threads)
+    k, n = len(frames), model.num_vertices
+    disp, obs = np.zeros((k, n, 3)), np.zeros((k, n), bool)
+    for f, (ids, xyz) in enumerate(frames):
+        if not np.isfinite(poses[f]).all():
+            continue
+        d = inverse_skin(model, poses[f, 0], poses[f, 1:], ids, xyz) - model.rest[ids]
+        ok = np.linalg.norm(d, axis=1) <= 80
+        disp[f, ids[ok]], obs[f, ids[ok]] = d[ok], True
+    t = time.time()
+    _, rep = _core.body_hole_fill(text, disp, obs, {"threads": threads})
+    return {
+        "solve_s": time.time() - t,
+        "solve_unknowns": int(rep["unknowns"]),
+        "solve_pcg_iterations": int(rep["pcg_max_iterations"]),
+        "solve_report": rep,
+    }
 
 
 def main(argv=None) -> int:
@@ -54,6 +88,12 @@ def main(argv=None) -> int:
         )
     res["fill_laplacian_over_lbs"] = res["fill_laplacian_inpaint_s"] / max(res["fill_lbs_inpaint_s"], 1e-9)
     print(f"bench: laplacian / lbs = {res['fill_laplacian_over_lbs']:.2f}", flush=True)
+    res.update(_solve_alone(a.model, win, a.threads))
+    print(
+        f"bench: the window's solve alone: {res['solve_unknowns']} unknowns per coordinate, "
+        f"{res['solve_pcg_iterations']} PCG iterations, {res['solve_s']:.2f} s",
+        flush=True,
+    )
 
     train = _cycled(seq, a.frames)
     t = time.time()

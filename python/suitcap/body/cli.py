@@ -84,6 +84,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sp.add_argument("--capture", help="a capture folder (rig/, images/): draw the meshes over its images")
     sp.add_argument("--cameras", default="", help="cameras to draw over (comma-separated; default: two)")
     sp.add_argument("--picture-frames", default="", help="frames to draw (comma-separated; default: first)")
+    _set_arg(sp)
     common(sp)
 
     sp = sub.add_parser("run", help="init + refine + fill in one folder (skips steps whose output exists)")
@@ -112,7 +113,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="also hide every corner within this distance of the chest's centre in every frame",
     )
     sp.add_argument("--json", help="write the scores here")
+    _set_arg(sp)
     common(sp)
+
+
+def _set_arg(sp):
+    sp.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help='an inpainter option (docs/body.md "The inpainters"), e.g. --set pose_prior=100; repeatable',
+    )
+
+
+def _inpainter_options(a) -> dict:
+    opts = {}
+    for kv in a.set:
+        k, sep, v = kv.partition("=")
+        if not sep or not k.strip():
+            raise ValueError(f"--set {kv!r}: expected KEY=VALUE")
+        opts[k.strip()] = v.strip()
+    return opts
 
 
 def _load(a, prefix=""):
@@ -175,7 +197,7 @@ def run(a) -> int:
             )
         elif a.body_command == "fill":
             pts = _load(a)
-            rep, xyz, _ = fill(a.model, pts, a.out, a.inpainter, a.fps, quiet=a.quiet)
+            rep, xyz, _ = fill(a.model, pts, a.out, a.inpainter, a.fps, options=_inpainter_options(a), quiet=a.quiet)
             rep["pictures"] = _pictures(a, a.model, pts, xyz, a.out)
             from .run import _atomic_json
 
@@ -223,6 +245,7 @@ def run(a) -> int:
                 min_cameras=a.min_cameras,
                 hide_chest_mm=a.hide_chest_mm,
                 quiet=a.quiet,
+                options=_inpainter_options(a),
             )
             print(json.dumps(res, indent=1))
             if a.json:

@@ -66,9 +66,20 @@ def _slope(y: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (bc @ (y - y.mean(0))) / max(float(bc @ bc), 1e-12)
 
 
+# options only the laplacian inpainter has (the rest are the pose fit's, shared by both)
+_LAPLACIAN_ONLY = {"w_temporal", "window", "overlap", "spatial", "solver", "max_displacement_mm"}
+
+
 def evaluate(
-    capture: str, models: dict, frames=None, min_cameras: int = 2, hide_chest_mm: float = 0.0, quiet: bool = False
+    capture: str,
+    models: dict,
+    frames=None,
+    min_cameras: int = 2,
+    hide_chest_mm: float = 0.0,
+    quiet: bool = False,
+    options: dict | None = None,
 ) -> dict:
+    """Scores (module docstring); ``options``: inpainter options (the laplacian-only ones skip ``lbs``)."""
     from .run import fill, fit_error
 
     fr, xyz, disp, breath, amp = _truth(capture, frames)
@@ -99,6 +110,7 @@ def evaluate(
         "observed_fraction": float(observed.mean()),
         "hidden_region_corners": int(hidden_region.sum()),
         "chest_corners": int(chest.sum()),
+        "inpainter_options": dict(options or {}),
         "models": {},
     }
     import tempfile
@@ -109,7 +121,8 @@ def evaluate(
         fe = fit_error(path, pts)
         res = {"fit_error_mm": fe["rms_mm"], "fit_error_frame_median_mm": fe["per_frame_median_mm"]}
         for inp in ("lbs", "laplacian"):
-            _, filled, state = fill(path, pts, tmp, inp, quiet=True, write_meshes=False)
+            opts = {k: v for k, v in (options or {}).items() if inp == "laplacian" or k not in _LAPLACIAN_ONLY}
+            _, filled, state = fill(path, pts, tmp, inp, options=opts, quiet=True, write_meshes=False)
             filled, state = filled[:, :n], state[:, :n]  # the suit's corners (added mesh vertices have no truth)
             hid = ~observed
             err = np.linalg.norm(filled[hid] - xyz[hid], axis=1)
