@@ -284,7 +284,44 @@ ActorModel ActorModel::FromJson(const std::string& text, const std::string& src)
     if (!doc.at("provenance").is_object()) ThrowInputError(src, "provenance", "expected an object");
     model.provenance_ = doc.at("provenance").dump();
   }
+  if (doc.contains("displacement_modes")) {
+    const json& jd = doc.at("displacement_modes");
+    if (!jd.is_object()) ThrowInputError(src, "displacement_modes", "expected an object");
+    auto field = [&](const json& v, const std::string& f) {
+      RequireArray(v, src, f, n);
+      Eigen::MatrixX3d out(n, 3);
+      for (int i = 0; i < n; ++i) out.row(i) = RequireVec3(v[i], src, Field(f, i)).transpose();
+      return out;
+    };
+    Eigen::MatrixX3d mean =
+        field(Require(jd, "mean_mm", src, "displacement_modes."), "displacement_modes.mean_mm");
+    const json& jm =
+        RequireArray(Require(jd, "modes_mm", src, "displacement_modes."), src, "displacement_modes.modes_mm");
+    std::vector<Eigen::MatrixX3d> modes;
+    for (size_t r = 0; r < jm.size(); ++r)
+      modes.push_back(field(jm[r], Field("displacement_modes.modes_mm", r)));
+    model.mode_mean_ = std::move(mean);
+    model.modes_ = std::move(modes);
+  }
   return model;
+}
+
+void ActorModel::set_displacement_modes(Eigen::MatrixX3d mean, std::vector<Eigen::MatrixX3d> modes) {
+  if (mean.size() == 0) {
+    mode_mean_.resize(0, 3);
+    modes_.clear();
+    return;
+  }
+  if (mean.rows() != num_vertices() || !mean.allFinite())
+    throw Error("displacement modes: the mean must be " + std::to_string(num_vertices()) + " x 3 and finite");
+  for (size_t r = 0; r < modes.size(); ++r) {
+    if (modes[r].rows() != num_vertices() || !modes[r].allFinite()) {
+      throw Error("displacement modes: mode " + std::to_string(r) + " must be " +
+                  std::to_string(num_vertices()) + " x 3 and finite");
+    }
+  }
+  mode_mean_ = std::move(mean);
+  modes_ = std::move(modes);
 }
 
 std::string ActorModel::ToJson() const {
@@ -314,6 +351,16 @@ std::string ActorModel::ToJson() const {
   doc["quads"] = quads_;
   doc["triangles"] = triangles_;
   doc["provenance"] = json::parse(provenance_);
+  if (mode_mean_.size() > 0) {
+    auto rows = [](const Eigen::MatrixX3d& a) {
+      json out = json::array();
+      for (Eigen::Index i = 0; i < a.rows(); ++i) out.push_back({a(i, 0), a(i, 1), a(i, 2)});
+      return out;
+    };
+    json modes = json::array();
+    for (const Eigen::MatrixX3d& b : modes_) modes.push_back(rows(b));
+    doc["displacement_modes"] = {{"mean_mm", rows(mode_mean_)}, {"modes_mm", std::move(modes)}};
+  }
   return doc.dump() + "\n";
 }
 

@@ -81,6 +81,18 @@ class ActorModel {
   // "phenotype": {...}}), kept as JSON text; "{}" if none.
   const std::string& provenance_json() const { return provenance_; }
   void set_provenance_json(std::string json_object_text);
+  // Optional displacement modes (docs/body.md "Displacement modes"): the
+  // rest-frame non-articulated displacements of the actor's training
+  // sequence as a mean (N x 3) plus R modes (each N x 3, scaled so that a
+  // training frame's coefficients have unit variance). The `laplacian`
+  // inpainter predicts a frame's displacements from them before it fills the
+  // rest. Empty when the model has none.
+  const Eigen::MatrixX3d& mode_mean() const { return mode_mean_; }
+  const std::vector<Eigen::MatrixX3d>& modes() const { return modes_; }
+  // Sets them (mean N x 3, every mode N x 3, all finite); throws Error
+  // otherwise. An empty mean clears them.
+  void set_displacement_modes(Eigen::MatrixX3d mean, std::vector<Eigen::MatrixX3d> modes);
+
   // Name of the suit the vertices belong to ("" if unknown).
   const std::string& suit_name() const { return suit_name_; }
   void set_suit_name(std::string name) { suit_name_ = std::move(name); }
@@ -92,6 +104,8 @@ class ActorModel {
   void Validate(const std::string& source);
 
   Eigen::MatrixX3d rest_;
+  Eigen::MatrixX3d mode_mean_;
+  std::vector<Eigen::MatrixX3d> modes_;
   std::vector<ActorJoint> joints_;
   Eigen::SparseMatrix<double, Eigen::RowMajor> weights_;
   std::vector<std::array<int, 4>> quads_;

@@ -71,6 +71,17 @@ TEST(ActorModel, WriteThenReadIsExact) {
   EXPECT_EQ(Eigen::MatrixXd(r.weights()), Eigen::MatrixXd(m.weights()));
   EXPECT_EQ(r.quads(), m.quads());
   EXPECT_EQ(r.Triangles(), m.Triangles());
+  EXPECT_EQ(r.modes().size(), 0u);
+  // Displacement modes round-trip too.
+  ActorModel with = m;
+  const int n = m.num_vertices();
+  with.set_displacement_modes(Eigen::MatrixX3d::Constant(n, 3, 0.25),
+                              {Eigen::MatrixX3d::Random(n, 3), Eigen::MatrixX3d::Random(n, 3)});
+  with.WriteFile(dir / "actor-modes.json");
+  const ActorModel rm = ActorModel::FromFile(dir / "actor-modes.json");
+  EXPECT_EQ(rm.mode_mean(), with.mode_mean());
+  ASSERT_EQ(rm.modes().size(), 2u);
+  EXPECT_EQ(rm.modes()[1], with.modes()[1]);
 }
 
 TEST(ActorModel, MissingFileNamesThePath) {
@@ -131,6 +142,22 @@ TEST(ActorModel, BadFilesNameTheField) {
          j["quads"][0] = {0, 1, 2};
        },
        "actor.json: quads[0]: expected 4 entries, got 3"},
+      {[](json& j) { j["displacement_modes"] = 3; }, "actor.json: displacement_modes: expected an object"},
+      {[](json& j) {
+         j["displacement_modes"] = {{"modes_mm", json::array()}};
+       },
+       "actor.json: displacement_modes.mean_mm: missing field"},
+      {[](json& j) {
+         j["displacement_modes"] = {{"mean_mm", {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}}},
+                                    {"modes_mm", json::array()}};
+       },
+       "actor.json: displacement_modes.mean_mm: expected 4 entries, got 3"},
+      {[](json& j) {
+         const json z = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}, {0, 0, 0}};
+         j["displacement_modes"] = {{"mean_mm", z},
+                                    {"modes_mm", {z, {{0, 0, 0}, {0, 0, 0}, {0, 0}, {0, 0, 0}}}}};
+       },
+       "actor.json: displacement_modes.modes_mm[1][2]: expected 3 entries"},
   };
   for (const Bad& b : cases) {
     json j = Small();

@@ -477,6 +477,11 @@ bool PoseTrackOptions::Check(std::string* error) const {
   return true;
 }
 
+// A frame started from the rigid alignment gets this many times the
+// iterations of a warm-started one (once per chunk; raised arms are ~90°
+// from the rest pose: 50 iterations left the fit 0.7 % above its minimum).
+constexpr int kRigidStartIterations = 4;
+
 PoseTrack TrackPoses(const ActorModel& model, const std::vector<std::vector<int>>& vertices,
                      const std::vector<Eigen::MatrixX3d>& points, const PoseTrackOptions& options) {
   std::string err;
@@ -499,10 +504,14 @@ PoseTrack TrackPoses(const ActorModel& model, const std::vector<std::vector<int>
     for (int f = c * options.chunk_frames; f < std::min(kf, (c + 1) * options.chunk_frames); ++f) {
       if (static_cast<int>(vertices[f].size()) < options.min_points) continue;
       ActorPose start = RigidStartPose(model, vertices[f], points[f]);
+      PoseFitOptions o = fo;
       if (have_prev &&
-          PoseRmsMm(model, prev, vertices[f], points[f]) <= PoseRmsMm(model, start, vertices[f], points[f]))
+          PoseRmsMm(model, prev, vertices[f], points[f]) <= PoseRmsMm(model, start, vertices[f], points[f])) {
         start = prev;
-      track.fits[f] = FitPose(model, vertices[f], points[f], start, fo);
+      } else {
+        o.max_iterations = kRigidStartIterations * fo.max_iterations;  // far from the start: more iterations
+      }
+      track.fits[f] = FitPose(model, vertices[f], points[f], start, o);
       track.fitted[f] = 1;
       prev = track.fits[f].pose;
       have_prev = true;

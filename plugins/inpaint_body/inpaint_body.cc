@@ -74,6 +74,10 @@ class BodyInpainter : public Inpainter {
     // Observations displaced more than this from the model (mm) are not used
     // as constraints (0: no limit).
     double max_displacement_mm = 80;
+    // Use the model's displacement modes when it has them (docs/body.md
+    // "Displacement modes"), with this ridge on their coefficients.
+    bool modes = true;
+    double mode_ridge = 1.0;
 #endif
 
     bool Check(std::string* error) const {
@@ -95,6 +99,10 @@ class BodyInpainter : public Inpainter {
       }
       if (!(max_displacement_mm >= 0)) {
         *error = "'max_displacement_mm': must be >= 0";
+        return false;
+      }
+      if (!(mode_ridge > 0)) {
+        *error = "'mode_ridge': must be > 0";
         return false;
       }
       if (!FillOptions().Check(error)) return false;
@@ -143,7 +151,9 @@ class BodyInpainter : public Inpainter {
         .Add("spatial", &Options::spatial, "dirichlet (paper eq. 9) or bilaplacian")
         .Add("solver", &Options::solver, "window solver: auto, direct (CHOLMOD) or pcg")
         .Add("max_displacement_mm", &Options::max_displacement_mm,
-             "observations displaced more than this are no constraints (0: no limit)");
+             "observations displaced more than this are no constraints (0: no limit)")
+        .Add("modes", &Options::modes, "predict displacements from the model's displacement modes first")
+        .Add("mode_ridge", &Options::mode_ridge, "ridge on the displacement modes' coefficients");
 #endif
     return b;
   }
@@ -238,8 +248,22 @@ class BodyInpainter : public Inpainter {
         field.observed[field.index(f, ids[f][k])] = 1;
       }
     }
+    // The modes' prediction of every frame, subtracted from the observations
+    // before filling and added back after.
+    const std::vector<Eigen::MatrixX3d> predicted = PredictFromModes(m, field, fitted);
+    if (!predicted.empty()) {
+      for (int f = 0; f < kf; ++f) {
+        for (int i = 0; i < n; ++i) {
+          if (field.is_observed(f, i)) field.at(f, i) -= predicted[f].row(i).transpose();
+        }
+      }
+    }
     const HoleFiller filler(CotangentLaplacian(m.rest_vertices(), m.Triangles()), o_.FillOptions());
-    const DisplacementField filled = filler.Fill(field);
+    DisplacementField filled = filler.Fill(field);
+    if (!predicted.empty()) {
+      for (int f = 0; f < kf; ++f)
+        for (int i = 0; i < n; ++i) filled.at(f, i) += predicted[f].row(i).transpose();
+    }
 #endif
 
     for (int f = 0; f < kf; ++f) {
@@ -265,6 +289,57 @@ class BodyInpainter : public Inpainter {
   }
 
  private:
+#ifdef SUITCAP_INPAINTER_LAPLACIAN
+  // μ + Σ_r c_r B_r per frame, c by ridge least squares on the frame's
+  // observed displacements (fitted frames), linearly interpolated between
+  // the nearest such frames elsewhere. Empty without modes.
+  std::vector<Eigen::MatrixX3d> PredictFromModes(const ActorModel& m, const DisplacementField& field,
+                                                 const std::vector<char>& fitted) const {
+    const int r = o_.modes ? static_cast<int>(m.modes().size()) : 0;
+    if (r == 0) return {};
+    const int kf = field.num_frames, n = field.num_vertices;
+    std::vector<Eigen::VectorXd> c(kf);
+    std::vector<char> have(kf, 0);
+    for (int f = 0; f < kf; ++f) {
+      if (!fitted[f]) continue;
+      Eigen::MatrixXd a = o_.mode_ridge * Eigen::MatrixXd::Identity(r, r);
+      Eigen::VectorXd b = Eigen::VectorXd::Zero(r);
+      int count = 0;
+      for (int i = 0; i < n; ++i) {
+        if (!field.is_observed(f, i)) continue;
+        ++count;
+        const Eigen::Vector3d y = field.at(f, i) - m.mode_mean().row(i).transpose();
+        for (int p = 0; p < r; ++p) {
+          const Eigen::Vector3d bp = m.modes()[p].row(i).transpose();
+          b[p] += bp.dot(y);
+          for (int q = 0; q <= p; ++q) a(p, q) += bp.dot(m.modes()[q].row(i).transpose());
+        }
+      }
+      if (count == 0) continue;
+      c[f] = a.selfadjointView<Eigen::Lower>().ldlt().solve(b);
+      have[f] = 1;
+    }
+    if (std::find(have.begin(), have.end(), 1) == have.end()) return {};
+    std::vector<Eigen::MatrixX3d> out(kf);
+    for (int f = 0; f < kf; ++f) {
+      if (!have[f]) {
+        int before = f - 1, after = f + 1;
+        while (before >= 0 && !have[before]) --before;
+        while (after < kf && !have[after]) ++after;
+        if (before >= 0 && after < kf) {
+          const double s = static_cast<double>(f - before) / (after - before);
+          c[f] = (1 - s) * c[before] + s * c[after];
+        } else {
+          c[f] = c[before >= 0 ? before : after];
+        }
+      }
+      out[f] = m.mode_mean();
+      for (int p = 0; p < r; ++p) out[f] += c[f][p] * m.modes()[p];
+    }
+    return out;
+  }
+#endif
+
   // (1 − s) a + s b: translations linearly, each joint's rotation along the
   // geodesic R_a exp(s log(R_aᵀ R_b)).
   static ActorPose Interpolate(const ActorPose& a, const ActorPose& b, double s) {

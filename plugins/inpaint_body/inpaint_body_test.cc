@@ -69,6 +69,30 @@ struct Sequence {
     }
   }
 
+  // The inflation's direction per vertex (unit, rest frame).
+  Eigen::MatrixX3d Radial() const {
+    const int n = model.num_vertices();
+    Eigen::MatrixX3d radial(n, 3);
+    for (int i = 0; i < n; i += 10) {
+      const Eigen::RowVector3d c = model.rest_vertices().middleRows(i, 10).colwise().mean();
+      for (int k = 0; k < 10; ++k) radial.row(i + k) = (model.rest_vertices().row(i + k) - c).normalized();
+    }
+    return radial;
+  }
+
+  // RMS error (mm) of the vertices in [first, last), every frame.
+  double RangeRms(const InpaintResult& r, int first, int last) const {
+    double s = 0;
+    for (int f = 0; f < r.num_frames; ++f) {
+      for (int i = first; i < last; ++i) {
+        const size_t e = static_cast<size_t>(f) * r.num_vertices + i;
+        s += (Eigen::Vector3d(r.xyz[3 * e], r.xyz[3 * e + 1], r.xyz[3 * e + 2]) - truth[f].row(i).transpose())
+                 .squaredNorm();
+      }
+    }
+    return std::sqrt(s / (static_cast<double>(r.num_frames) * (last - first)));
+  }
+
   // RMS error (mm) of the filled (non-observed) vertices.
   double FilledRms(const InpaintResult& r) const {
     double s = 0;
@@ -140,6 +164,41 @@ TEST(BodyInpainters, LaplacianRecoversHiddenCornersBetterThanLbs) {
   // is left is mostly the pose bias the inflation causes (0.3–0.4 mm) and
   // frame 7, whose pose is interpolated from frames 6 and 8.
   EXPECT_LT(e_lap, 0.8);
+}
+
+// Displacement modes (docs/body.md): with the inflation as the model's one
+// mode, three rings of vertices hidden in every frame follow it; the
+// Laplacian alone only interpolates their neighbours' displacements.
+TEST(BodyInpainters, DisplacementModesFillARegionHiddenInEveryFrame) {
+  Sequence seq(60, 0.8, -1, 5);
+  const int first = 40, last = 70;  // three rings
+  for (auto& pts : seq.input.points) {
+    pts.erase(std::remove_if(pts.begin(), pts.end(),
+                             [&](const Point3& p) { return p.corner_id >= first && p.corner_id < last; }),
+              pts.end());
+  }
+  ActorModel with_modes = seq.model;
+  // The inflation is 4 sin(·) along Radial(): unit-variance coefficient × 4/√2.
+  with_modes.set_displacement_modes(Eigen::MatrixX3d::Zero(seq.model.num_vertices(), 3),
+                                    {Eigen::MatrixX3d(4.0 / std::sqrt(2.0) * seq.Radial())});
+  const std::filesystem::path path = seq.model_path.parent_path() / "actor-modes.json";
+  with_modes.WriteFile(path);
+  EXPECT_EQ(ActorModel::FromFile(path).modes().size(), 1u);
+  const PluginRegistry reg = Registry();
+  const InpaintResult plain =
+      reg.CreateInpainter("laplacian", {{"model", path.string()}, {"modes", "false"}})->Inpaint(seq.input);
+  const InpaintResult modes =
+      reg.CreateInpainter("laplacian", {{"model", path.string()}})->Inpaint(seq.input);
+  ExpectObservedExact(seq, modes);
+  const double e_plain = seq.RangeRms(plain, first, last), e_modes = seq.RangeRms(modes, first, last);
+  std::printf("[ inpaint ] 3 rings hidden in 60 frames: rms without modes %.3f mm, with %.3f mm\n", e_plain,
+              e_modes);
+  EXPECT_LT(e_modes, 0.5);
+  EXPECT_LT(e_modes, 0.5 * e_plain);
+  // A model's modes must match its vertices.
+  EXPECT_TRUE(testing::Contains(
+      testing::ErrorOf([&] { with_modes.set_displacement_modes(Eigen::MatrixX3d::Zero(3, 3), {}); }),
+      "the mean must be"));
 }
 
 // A model may have more vertices than the suit has corners (mesh vertices

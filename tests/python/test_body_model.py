@@ -159,3 +159,119 @@ def test_joint_sets_cover_every_anny_bone_once():
         assert twist[f"forearm.{side}"][1] == f"lowerarm.{side}"
         assert twist[f"hand.{side}"][1] == f"forearm.{side}"
         assert twist[f"lowerarm.{side}"][3] == [f"lowerarm01.{side}"]
+
+
+def test_cpp_pose_fits_agree_with_the_python_reference(tiny, models):
+    """C++ FitPose (points grouped by joints in one Ceres block, robustified Huber residuals) against the Python
+    reference (per-point IRLS Levenberg–Marquardt): the same minimum, on the truth corners of both frames."""
+    from suitcap import _core
+
+    m = models["16"]
+    text = json.dumps(m.to_json())
+    cap = _json(tiny / "capture.json")
+    frames, fits = [], []
+    for f in cap["frames"]:
+        truth = _json(tiny / "truth" / "frames" / f"{f:06d}.json")
+        x = np.array([c["xyz_mm"] for c in truth["corners"]])
+        sub = np.random.default_rng(f).permutation(len(x))[: int(0.7 * len(x))]
+        frames.append((sub.astype(np.int64), x[sub]))
+        fits.append(body.fit_pose(m, sub, x[sub]))
+    # no prior (the reference has none); chunks of one frame: each starts rigid, as the reference does (the arms
+    # are raised ~90 degrees: far from the rigid start)
+    poses, rms = _core.body_fit_poses(text, frames, pose_prior=0.0, chunk_frames=1)
+    for k, fit in enumerate(fits):
+        ids, x = frames[k]
+        assert abs(rms[k] - fit.rms_mm) < 0.02, (k, rms[k], fit.rms_mm)
+        v_cpp = body.skin(m, poses[k, 0], poses[k, 1:])[ids]
+        v_py = body.skin(m, fit.translation, fit.rotations)[ids]
+        cost_cpp = body.model._huber_cost(np.sum((v_cpp - x) ** 2, axis=1), 5.0)
+        cost_py = body.model._huber_cost(np.sum((v_py - x) ** 2, axis=1), 5.0)
+        assert cost_cpp <= cost_py * 1.001, (k, cost_cpp, cost_py)
+        # at the observed corners the two fits agree (unobserved ones may differ along directions no point sees)
+        d = np.linalg.norm(v_cpp - v_py, axis=1)
+        print(
+            f"frame {k}: cost C++ {cost_cpp:.1f} / Python {cost_py:.1f}; observed corners differ p99 "
+            f"{np.percentile(d, 99):.3f} mm"
+        )
+        assert np.percentile(d, 99) < 0.3
+
+
+def test_hole_fill_binding_keeps_observations_and_fills_a_harmonic_field(models):
+    """_core.body_hole_fill (the laplacian inpainter's solver alone): observed entries come back bit for bit; a
+    field constant in space and linear in time has zero energy, so the hidden entries are recovered exactly."""
+    from suitcap import _core
+
+    m = models["16"]
+    text = json.dumps(m.to_json())
+    k, n = 30, m.num_vertices
+    rng = np.random.default_rng(3)
+    t = np.arange(k)[:, None, None]
+    field = np.broadcast_to(np.array([1.0, -2.0, 0.5]) + 0.1 * t * np.array([0.3, 0.2, -0.1]), (k, n, 3)).copy()
+    obs = rng.random((k, n)) < 0.5
+    noisy = field + np.where(obs[..., None], 0.0, rng.normal(0, 50, field.shape))  # hidden entries are ignored
+    filled, rep = _core.body_hole_fill(text, noisy, obs, {"solver": "pcg", "threads": 2, "pcg_tolerance": 1e-9})
+    assert rep["pcg_windows"] == 1 and rep["unknowns"] == int((~obs).sum())
+    np.testing.assert_array_equal(filled[obs], noisy[obs])
+    np.testing.assert_allclose(filled[~obs], field[~obs], atol=1e-4)
+    direct, _ = _core.body_hole_fill(text, noisy, obs, {"solver": "direct"})
+    np.testing.assert_allclose(direct, filled, atol=1e-4)
+    # the default tolerance (1e-6 on the relative residual) stops within a hundredth of a millimetre
+    default, _ = _core.body_hole_fill(text, noisy, obs, {"threads": 2})
+    np.testing.assert_allclose(default, field, atol=0.01)
+    with pytest.raises(Exception, match="displacements"):
+        _core.body_hole_fill(text, noisy[:, :-1], obs)
+    with pytest.raises(Exception, match="unknown option 'wt'"):
+        _core.body_hole_fill(text, noisy, obs, {"wt": 1})
+
+
+def test_displacement_modes_are_learned_and_round_trip(tmp_path, models):
+    """learn_modes (pose fits, unposing, hole filling, SVD) finds a displacement pattern planted in a synthetic
+    sequence, and the model file keeps the modes (Python writer, C++ reader, Python reader)."""
+    from suitcap import _core
+    from suitcap.body.model import model_from_json
+    from suitcap.body.modes import learn_modes
+    from suitcap.body.register import SequencePoints
+
+    m = models["16"]
+    rng = np.random.default_rng(8)
+    n, k = m.num_vertices, 24
+    centre = m.rest.mean(0)
+    planted = m.rest - centre
+    planted /= np.linalg.norm(planted, axis=1, keepdims=True)  # 1 mm outward from the centroid
+    amp = 3.0 * np.sin(np.arange(k) / k * 4 * np.pi)
+    ids, xyz = [], []
+    for f in range(k):
+        t = rng.normal(0, 20, 3)
+        r = rng.normal(0, 0.05, (m.num_joints, 3))
+        world = body.skin(m, t, r, rest=m.rest + amp[f] * planted)
+        keep = np.sort(rng.permutation(n)[: int(0.7 * n)])
+        ids.append(keep)
+        xyz.append(world[keep])
+    seq = SequencePoints(list(range(k)), ids, xyz, "synthetic")
+    mean, modes, rep = learn_modes(m, seq, rank=3)
+    assert modes.shape == (3, n, 3) and mean.shape == (n, 3)
+    # What the pose fit leaves of the pattern (it absorbs the part joint motion can explain): a fully observed
+    # frame at 3 mm, fitted and unposed as learn_modes does. Its direction is the first mode's.
+    world = body.skin(m, np.zeros(3), np.zeros((m.num_joints, 3)), rest=m.rest + 3.0 * planted)
+    text = json.dumps(m.to_json())
+    pose, _ = _core.body_fit_poses(text, [(np.arange(n, dtype=np.int64), world)])
+    left = body.inverse_skin(m, pose[0, 0], pose[0, 1:], np.arange(n), world) - m.rest
+    cos = abs(modes[0].ravel() @ left.ravel()) / np.linalg.norm(modes[0]) / np.linalg.norm(left)
+    print(
+        f"first mode vs the pattern left after the pose fit: cos {cos:.3f}; explained {rep['explained_fraction']:.3f}"
+    )
+    assert cos > 0.95, cos
+    assert rep["explained_fraction"] > 0.9
+    m2 = model_from_json(m.to_json())
+    m2.mode_mean, m2.modes = mean, modes
+    path = tmp_path / "actor-modes.json"
+    body.write_model(path, m2)
+    back = body.read_model(path)
+    np.testing.assert_array_equal(back.modes, modes)
+    np.testing.assert_array_equal(back.mode_mean, mean)
+    # the C++ reader accepts it (a pose fit through the binding parses the whole file)
+    _core.body_fit_poses(path.read_text(), [(ids[0].astype(np.int64), xyz[0])])
+    bad = json.loads(path.read_text())
+    bad["displacement_modes"]["modes_mm"][0] = bad["displacement_modes"]["modes_mm"][0][:-1]
+    with pytest.raises(body.ActorModelError, match=r"displacement_modes.modes_mm\[0\]: expected"):
+        model_from_json(bad, "actor.json")

@@ -28,6 +28,24 @@ def _cycled(seq: SequencePoints, n: int) -> SequencePoints:
     return SequencePoints(list(range(n)), [seq.ids[i] for i in idx], [seq.xyz[i] for i in idx], seq.source)
 
 
+def _corners_only(model_path: str, out_path: str) -> str:
+    """The model without the vertices added to close its rest mesh (and the triangles over them)."""
+    import numpy as np
+
+    from .model import read_model, write_model
+
+    m = read_model(model_path)
+    c = int(m.provenance.get("corner_vertices", m.num_vertices))
+    m.rest, m.weights = m.rest[:c], m.weights[:c]
+    if m.mode_mean is not None:
+        m.mode_mean, m.modes = m.mode_mean[:c], m.modes[:, :c]
+    tri = np.asarray(m.triangles, dtype=np.int64).reshape(-1, 3)
+    m.triangles = tri[tri.max(axis=1) < c] if len(tri) else tri
+    m.provenance = dict(m.provenance, corner_vertices=c)
+    write_model(out_path, m)
+    return out_path
+
+
 def _solve_alone(model_path: str, win: SequencePoints, threads: int) -> dict:
     """The hole-filling solve of one window on its own: poses fitted, observations unposed (as the inpainter does,
     observations displaced > 80 mm dropped), then ``_core.body_hole_fill`` timed."""
@@ -70,10 +88,19 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=int, default=150)
     ap.add_argument("--out", default="build/bench/body")
     ap.add_argument("--json")
+    ap.add_argument(
+        "--corners-only",
+        action="store_true",
+        help="time the model cut down to the suit's corners and quads (no vertices or triangles added to close "
+        "the rest mesh): the paper's mesh",
+    )
     a = ap.parse_args(argv)
     seq = load_truth_points(a.truth)
     res = {"capture": os.path.abspath(a.truth), "model": os.path.abspath(a.model), "threads": a.threads}
     os.makedirs(a.out, exist_ok=True)
+    if a.corners_only:
+        a.model = _corners_only(a.model, os.path.join(a.out, "actor-corners-only.json"))
+        res["model_corners_only"] = a.model
 
     win = _cycled(seq, a.window)
     for inp in ("lbs", "laplacian"):
@@ -103,6 +130,7 @@ def main(argv=None) -> int:
         os.path.join(a.out, "actor-bench.json"),
         {"max_rounds": a.rounds, "num_threads": a.threads, "min_relative_decrease": 0.0},
         quiet=True,
+        modes=0,
     )
     s = time.time() - t
     rounds = len(rep.get("rounds", []))

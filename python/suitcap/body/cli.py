@@ -66,6 +66,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sp.add_argument("--out", required=True)
     sp.add_argument("--rounds", type=int, default=100, help="most alternations (paper: 50-100)")
     sp.add_argument("--threads", type=int, default=2)
+    sp.add_argument(
+        "--modes",
+        type=int,
+        default=None,
+        help="displacement modes learned from the training points and stored in the model (default 8; 0: none; "
+        'docs/body.md "Displacement modes")',
+    )
     sp.add_argument("--report", help="write the refinement report (JSON) here")
     sp.add_argument(
         "--paper-weights",
@@ -98,6 +105,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sp.add_argument("--capture", help="draw the meshes over this capture's images")
     sp.add_argument("--cameras", default="")
     sp.add_argument("--picture-frames", default="")
+    sp.add_argument(
+        "--modes",
+        type=int,
+        default=None,
+        help="displacement modes learned from the training points and stored in the model (default 8; 0: none; "
+        'docs/body.md "Displacement modes")',
+    )
     sp.add_argument("--overwrite", action="store_true", help="redo every step")
     _joints_arg(sp)
     common(sp)
@@ -186,6 +200,7 @@ def run(a) -> int:
                 {"max_rounds": a.rounds, "num_threads": a.threads},
                 quiet=a.quiet,
                 paper_weights=a.paper_weights,
+                modes=a.modes,
             )
             if a.report:
                 from .run import _atomic_json
@@ -215,7 +230,12 @@ def run(a) -> int:
                 _, summary["init"] = init_model(train, a.topology, init, quiet=a.quiet, joints=a.joints)
             if a.overwrite or not os.path.exists(refined):
                 summary["refine"] = refine_model(
-                    init, train, refined, {"max_rounds": a.rounds, "num_threads": a.threads}, quiet=a.quiet
+                    init,
+                    train,
+                    refined,
+                    {"max_rounds": a.rounds, "num_threads": a.threads},
+                    quiet=a.quiet,
+                    modes=a.modes,
                 )
             summary["fill"], xyz, _ = fill(refined, pts, a.out, "laplacian", a.fps, quiet=a.quiet)
             summary["fit_error_mm"] = {

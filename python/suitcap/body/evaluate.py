@@ -67,7 +67,7 @@ def _slope(y: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 # options only the laplacian inpainter has (the rest are the pose fit's, shared by both)
-_LAPLACIAN_ONLY = {"w_temporal", "window", "overlap", "spatial", "solver", "max_displacement_mm"}
+_LAPLACIAN_ONLY = {"w_temporal", "window", "overlap", "spatial", "solver", "max_displacement_mm", "modes", "mode_ridge"}
 
 
 def evaluate(

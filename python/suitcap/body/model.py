@@ -57,6 +57,9 @@ class ActorModel:
     triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.int64))  # (T, 3) extra faces
     suit: str = ""
     provenance: dict = field(default_factory=dict)
+    # optional displacement modes (docs/body.md "Displacement modes"): mean (N, 3) and modes (R, N, 3), or None
+    mode_mean: np.ndarray | None = None
+    modes: np.ndarray | None = None
 
     @property
     def num_vertices(self) -> int:
@@ -95,7 +98,16 @@ class ActorModel:
             "quads": np.asarray(self.quads, dtype=np.int64).tolist(),
             "triangles": np.asarray(self.triangles, dtype=np.int64).tolist(),
             "provenance": self.provenance,
-        }
+        } | (
+            {}
+            if self.mode_mean is None
+            else {
+                "displacement_modes": {
+                    "mean_mm": np.asarray(self.mode_mean, float).tolist(),
+                    "modes_mm": np.asarray(self.modes, float).reshape(-1, self.num_vertices, 3).tolist(),
+                }
+            }
+        )
 
 
 def _err(src: str, fld: str, msg: str) -> ActorModelError:
@@ -104,6 +116,13 @@ def _err(src: str, fld: str, msg: str) -> ActorModelError:
 
 def _validate(m: ActorModel, src: str) -> None:
     n, nj = m.num_vertices, m.num_joints
+    if m.mode_mean is not None:
+        if np.shape(m.mode_mean) != (n, 3) or not np.isfinite(m.mode_mean).all():
+            raise _err(src, "displacement_modes.mean_mm", f"expected {n} x 3 finite numbers")
+        if m.modes is None or np.ndim(m.modes) != 3 or np.shape(m.modes)[1:] != (n, 3):
+            raise _err(src, "displacement_modes.modes_mm", f"expected modes of {n} x 3")
+        if not np.isfinite(m.modes).all():
+            raise _err(src, "displacement_modes.modes_mm", "not finite")
     if m.rest.ndim != 2 or m.rest.shape[1] != 3 or n == 0:
         raise _err(src, "rest_vertices_mm", "expected a non-empty N x 3 array")
     bad = np.nonzero(~np.isfinite(m.rest).all(axis=1))[0]
@@ -275,6 +294,25 @@ def model_from_json(doc, src: str = "actor model") -> ActorModel:
     prov = doc.get("provenance", {})
     if not isinstance(prov, dict):
         raise _err(src, "provenance", "expected an object")
+    mode_mean = modes = None
+    if "displacement_modes" in doc:
+        dm = doc["displacement_modes"]
+        if not isinstance(dm, dict):
+            raise _err(src, "displacement_modes", "expected an object")
+
+        def _field(v, f):
+            out = np.array(
+                [
+                    [_num(x, src, f"{f}[{i}][{k}]") for k, x in enumerate(_arr(r, src, f"{f}[{i}]", 3))]
+                    for i, r in enumerate(_arr(v, src, f, n))
+                ],
+                dtype=np.float64,
+            )
+            return out.reshape(n, 3)
+
+        mode_mean = _field(_need(dm, "mean_mm", src, "displacement_modes."), "displacement_modes.mean_mm")
+        jm = _arr(_need(dm, "modes_mm", src, "displacement_modes."), src, "displacement_modes.modes_mm")
+        modes = np.array([_field(b, f"displacement_modes.modes_mm[{r}]") for r, b in enumerate(jm)]).reshape(-1, n, 3)
     m = ActorModel(
         rest=rest,
         joint_names=names,
@@ -285,6 +323,8 @@ def model_from_json(doc, src: str = "actor model") -> ActorModel:
         triangles=faces["triangles"],
         suit=suit,
         provenance=prov,
+        mode_mean=mode_mean,
+        modes=modes,
     )
     m.validate(src)
     return m

@@ -207,8 +207,11 @@ def refine_model(
     options: dict | None = None,
     quiet=False,
     paper_weights: bool = False,
+    modes: int | None = None,
 ):
-    """L_A refinement of ``model_path`` on ``points`` → ``out``; returns the report.
+    """L_A refinement of ``model_path`` on ``points`` → ``out``; returns the report. ``modes``: displacement modes
+    learned from ``points`` with the refined model and stored in it (``suitcap.body.modes``; None: the default
+    rank, 0: none).
 
     The paper's eq. 6 averages L_f over all ΣP points while λ_g = 1000 and λ_J = 1 are absolute, so used literally
     the regularisers outweigh the fit (a joint moved 10 mm costs 100 mm², as much as every point being 10 mm
@@ -238,8 +241,25 @@ def refine_model(
     model = model_from_json(json.loads(refined), "refined model")
     if "corner_vertices" in _provenance(model_path):
         model.provenance["corner_vertices"] = _provenance(model_path)["corner_vertices"]
+    from .modes import DEFAULT_RANK, learn_modes
+
+    rank = DEFAULT_RANK if modes is None else int(modes)
+    modes_rep = None
+    if rank > 0:
+        model.mode_mean, model.modes, modes_rep = learn_modes(
+            model, points, rank, threads=int(options.get("num_threads", 2))
+        )
+        model.provenance["displacement_modes"] = modes_rep
+        _log(
+            f"body refine: {modes_rep['rank']} displacement modes from {modes_rep['frames']} frames "
+            f"({100 * modes_rep['explained_fraction']:.0f} % of the displacements' variance, "
+            f"{modes_rep['seconds']:.0f} s)",
+            quiet,
+        )
     write_model(out, model)
     rep = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in report.items() if k != "poses"}
+    if modes_rep is not None:
+        rep["displacement_modes"] = modes_rep
     rep["seconds"] = time.time() - t0
     rep["frames"] = len(points)
     return rep
