@@ -171,6 +171,10 @@ def test_bad_input_is_a_clear_error(seq, tmp_path):
     few = reg_mod.SequencePoints(pts.frames, [i[:120] for i in pts.ids], [x[:120] for x in pts.xyz], "few")
     with pytest.raises(reg_mod.RegistrationError, match="at least 200 needed"):
         reg_mod.register(few, topo)
+    # 50 mm of noise on every point: the panels still look like a body at rest, but no anny fits them
+    noisy = reg_mod.SequencePoints(pts.frames, pts.ids, [x + rng.normal(0, 50, x.shape) for x in pts.xyz], "noisy")
+    with pytest.raises(reg_mod.RegistrationError, match="registration failed: the fit of anny to the rest-like"):
+        reg_mod.register(noisy, topo, reg_mod.RegisterOptions(icp_steps=30))
     wrong = reg_mod.SequencePoints(pts.frames, [i + n for i in pts.ids], pts.xyz, "other-suit")
     with pytest.raises(reg_mod.RegistrationError, match="does not match"):
         reg_mod.register(wrong, topo)

@@ -286,6 +286,9 @@ class RegisterOptions:
     extra_frames: int = 12  # later frames fitted to register corners unseen in f_init
     extra_steps: int = 40
     lr: float = 0.03
+    # the ICP on f_init must end within this RMS (mm), else the registration is an error: measured 3.9 mm on the
+    # studio's rest-like frames, 38 mm on a frame the cameras saw only half of (a failed fit: a garbage model)
+    max_icp_rms_mm: float = 20.0
 
 
 def _panel_slabs(points: np.ndarray, axis: np.ndarray, centre: np.ndarray, edges: np.ndarray):
@@ -496,10 +499,18 @@ def register(seq: SequencePoints, topology, opt: RegisterOptions | None = None, 
         v = anny.vertices(p).numpy()
     face0, bary0, dist0 = _closest_on_panels(anny, v, x0, pan0)
     phen = anny.phenotype(p)
+    icp_rms = float(np.sqrt((dist0**2).mean()))
     log(
-        f"register: frame {seq.frames[k0]}: RMS {float(np.sqrt((dist0**2).mean())):.2f} mm, phenotype "
+        f"register: frame {seq.frames[k0]}: RMS {icp_rms:.2f} mm, phenotype "
         + ", ".join(f"{k} {x:.2f}" for k, x in phen.items())
     )
+    if not icp_rms <= opt.max_icp_rms_mm:
+        raise RegistrationError(
+            f"{seq.source}: registration failed: the fit of anny to the rest-like frame {seq.frames[k0]} "
+            f"({len(ids0)} points) ends {icp_rms:.1f} mm RMS from them (limit {opt.max_icp_rms_mm:.0f} mm): the frame "
+            "is not rest-like enough or the cameras see too little of the body (give a sequence with an A-pose "
+            "the cameras see whole)"
+        )
 
     faces = np.full(n, -1, dtype=np.int64)
     bary = np.zeros((n, 3))
