@@ -13,6 +13,10 @@
 //                spatio-temporal Laplacian of eq. 8–10 (body/hole_fill.h:
 //                w_T = 100, windows of 150 frames overlapping by 50; CHOLMOD
 //                Cholesky or PCG preconditioned by CHOLMOD-factored blocks).
+//                With the model's displacement modes (docs/body.md), each
+//                frame's field is first predicted from them (coefficients by
+//                ridge least squares on its observations) and only the
+//                residual is hole-filled.
 //
 // A frame with fewer than `min_points` labeled points gets no fit of its own:
 // its pose is interpolated between the nearest fitted frames before and

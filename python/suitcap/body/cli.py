@@ -66,13 +66,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sp.add_argument("--out", required=True)
     sp.add_argument("--rounds", type=int, default=100, help="most alternations (paper: 50-100)")
     sp.add_argument("--threads", type=int, default=2)
-    sp.add_argument(
-        "--modes",
-        type=int,
-        default=None,
-        help="displacement modes learned from the training points and stored in the model (default 8; 0: none; "
-        'docs/body.md "Displacement modes")',
-    )
+    _modes_arg(sp)
     sp.add_argument("--report", help="write the refinement report (JSON) here")
     sp.add_argument(
         "--paper-weights",
@@ -105,13 +99,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sp.add_argument("--capture", help="draw the meshes over this capture's images")
     sp.add_argument("--cameras", default="")
     sp.add_argument("--picture-frames", default="")
-    sp.add_argument(
-        "--modes",
-        type=int,
-        default=None,
-        help="displacement modes learned from the training points and stored in the model (default 8; 0: none; "
-        'docs/body.md "Displacement modes")',
-    )
+    _modes_arg(sp)
     sp.add_argument("--overwrite", action="store_true", help="redo every step")
     _joints_arg(sp)
     common(sp)
@@ -129,6 +117,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     sp.add_argument("--json", help="write the scores here")
     _set_arg(sp)
     common(sp)
+
+
+def _modes_arg(sp):
+    sp.add_argument(
+        "--modes",
+        type=int,
+        default=None,
+        help="displacement modes learned from the training points and stored in the model (default 8; 0: none; "
+        'docs/body.md "Displacement modes")',
+    )
 
 
 def _set_arg(sp):
