@@ -159,6 +159,29 @@ def test_fill_writes_meshes_c3d_and_meets_the_hidden_corner_bound(seq, built, tm
     assert np.median(err) < HIDDEN_MEDIAN_MAX_MM, np.median(err)
 
 
+def test_registration_skips_frames_it_cannot_fit(seq):
+    """A frame whose pose the fit cannot reach from the rest-like frame's (here: turned 180 degrees about the
+    vertical and moved 1 m) places no corners; the registration goes on without it."""
+    pts = reg_mod.load_truth_points(seq, frames={0, 1})
+    ids, xyz = list(pts.ids), list(pts.xyz)
+    c = xyz[1].mean(0)
+    turned = (xyz[1] - c) * np.array([-1.0, -1.0, 1.0]) + c + np.array([1000.0, 0.0, 0.0])
+    # frame 1 shows corners frame 0 does not; keep frame 0 the rest-like one (more points)
+    keep = np.isin(ids[1], ids[0]) | (np.arange(len(ids[1])) % 3 == 0)
+    ids[1], xyz[1] = ids[1][keep], turned[keep]
+    assert len(ids[1]) < len(ids[0]) and (~np.isin(ids[1], ids[0])).sum() >= 5
+    r = reg_mod.register(
+        reg_mod.SequencePoints(pts.frames, ids, xyz, "turned"),
+        str(seq / "suit" / "topology.json"),
+        reg_mod.RegisterOptions(icp_steps=40, extra_frames=2),
+    )
+    assert r.f_init == pts.frames[0]
+    extra = r.report["extra_frames"]
+    assert [e["frame"] for e in extra] == [pts.frames[1]] and extra[0]["skipped"], extra
+    assert extra[0]["pose_rms_mm"] > reg_mod.RegisterOptions().max_extra_rms_mm
+    assert not (r.source_frame == pts.frames[1]).any()
+
+
 def test_bad_input_is_a_clear_error(seq, tmp_path):
     topo = str(seq / "suit" / "topology.json")
     pts = reg_mod.load_truth_points(seq, frames={0, 1})

@@ -289,6 +289,9 @@ class RegisterOptions:
     # the ICP on f_init must end within this RMS (mm), else the registration is an error: measured 3.9 mm on the
     # studio's rest-like frames, 38 mm on a frame the cameras saw only half of (a failed fit: a garbage model)
     max_icp_rms_mm: float = 20.0
+    # an extra frame is used only if its pose fit (the registered corners) ends within this RMS (mm); measured
+    # 6.9-23 mm on the 8 s calisthenics run, 100-250 mm on squats and lunges fitted from the rest pose
+    max_extra_rms_mm: float = 30.0
 
 
 def _panel_slabs(points: np.ndarray, axis: np.ndarray, centre: np.ndarray, edges: np.ndarray):
@@ -517,23 +520,34 @@ def register(seq: SequencePoints, topology, opt: RegisterOptions | None = None, 
     src_frame = np.full(n, -1, dtype=np.int64)
     faces[ids0], bary[ids0], src_frame[ids0] = face0, bary0, seq.frames[k0]
 
-    # step 4: later frames reveal more corners
+    # step 4: later frames reveal more corners; a frame whose pose the fit cannot reach from f_init's (a squat
+    # seen from a rest pose) is skipped, not used to place corners
     extra = []
-    for _ in range(opt.extra_frames):
+    tried = np.zeros(len(seq), dtype=bool)
+    accepted = 0
+    for _ in range(3 * opt.extra_frames):
+        if accepted >= opt.extra_frames:
+            break
         reg = faces >= 0
-        gain = np.array([int((~reg[ids]).sum()) for ids in seq.ids])
+        gain = np.array([0 if tried[j] else int((~reg[ids]).sum()) for j, ids in enumerate(seq.ids)])
         k = int(np.argmax(gain))
         if gain[k] < 5:
             break
+        tried[k] = True
         ids, x = seq.ids[k], seq.xyz[k]
         known = reg[ids]
         pk = {kk: vv.detach().clone().requires_grad_(True) for kk, vv in p.items()}
         _, _, rms_k, _ = _fit(anny, pk, x[known], faces[ids[known]], bary[ids[known]], opt.extra_steps, opt, False)
+        if not rms_k <= opt.max_extra_rms_mm:
+            extra.append({"frame": int(seq.frames[k]), "skipped": True, "pose_rms_mm": rms_k})
+            log(f"register: frame {seq.frames[k]}: skipped (pose RMS {rms_k:.1f} mm > {opt.max_extra_rms_mm:.0f})")
+            continue
         with anny.torch.no_grad():
             v = anny.vertices(pk).numpy()
         new = ~known
         f, b, d = _closest_on_panels(anny, v, x[new], corner_panel[ids[new]])
         faces[ids[new]], bary[ids[new]], src_frame[ids[new]] = f, b, seq.frames[k]
+        accepted += 1
         extra.append(
             {
                 "frame": int(seq.frames[k]),
