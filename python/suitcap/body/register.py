@@ -388,7 +388,7 @@ def _fit(anny: _Anny, p: dict, pts, face, bary, steps, opt, free_phenotype: bool
         loss.backward()
         adam.step()
         loss_v = float(loss.detach())
-        rms = float(t.sqrt(d2.mean()))
+        rms = float(t.sqrt(d2.detach().mean()))
         if progress is not None and (s % 20 == 0 or s == steps - 1):
             progress(s, steps, rms)
     return face, bary, rms, loss_v
