@@ -23,8 +23,9 @@ from .register import SequencePoints
 
 __all__ = ["learn_modes", "DEFAULT_RANK"]
 
-# Modes kept by default: measured on the studio's held-out yoga with a model refined on 80 calisthenics frames,
-# 8 modes recover 0.79 of the breathing at naturally hidden chest corners (0.61 without), 16 modes 0.76.
+# Modes kept by default: on the studio's held-out yoga, breathing recovered at naturally hidden chest corners with
+# a model refined on 80 calisthenics frames: 0.62 without modes, 0.72 / 0.79 / 0.76 with 4 / 8 / 16; on the whole
+# calisthenics (310 frames): 0.81 without, 0.83 / 0.84 / 0.83 (docs/body.md "Displacement modes").
 DEFAULT_RANK = 8
 
 
