@@ -49,25 +49,14 @@ def _corners_only(model_path: str, out_path: str) -> str:
 def _solve_alone(model_path: str, win: SequencePoints, threads: int) -> dict:
     """The hole-filling solve of one window on its own: poses fitted, observations unposed (as the inpainter does,
     observations displaced > 80 mm dropped), then ``_core.body_hole_fill`` timed."""
-    import numpy as np
-
     from suitcap import _core
 
-    from .model import inverse_skin, read_model
+    from .model import read_model
+    from .modes import observed_displacements
 
     with open(model_path, encoding="utf-8") as f:
         text = f.read()
-    model = read_model(model_path)
-    frames = [(np.asarray(i, np.int64), np.asarray(x, float)) for i, x in zip(win.ids, win.xyz, strict=True)]
-    poses, _ = _core.body_fit_poses(text, frames, threads=threads)
-    k, n = len(frames), model.num_vertices
-    disp, obs = np.zeros((k, n, 3)), np.zeros((k, n), bool)
-    for f, (ids, xyz) in enumerate(frames):
-        if not np.isfinite(poses[f]).all():
-            continue
-        d = inverse_skin(model, poses[f, 0], poses[f, 1:], ids, xyz) - model.rest[ids]
-        ok = np.linalg.norm(d, axis=1) <= 80
-        disp[f, ids[ok]], obs[f, ids[ok]] = d[ok], True
+    disp, obs, _ = observed_displacements(read_model(model_path), text, win, threads)
     t = time.time()
     _, rep = _core.body_hole_fill(text, disp, obs, {"threads": threads})
     return {
