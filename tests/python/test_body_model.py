@@ -224,6 +224,44 @@ def test_hole_fill_binding_keeps_observations_and_fills_a_harmonic_field(models)
         _core.body_hole_fill(text, noisy, obs, {"wt": 1})
 
 
+def test_missing_data_pca_recovers_rarely_seen_vertices():
+    """The alternating least squares of learn_modes on the observed entries only: a start whose loadings at
+    rarely seen vertices are attenuated (what the harmonic hole filling gives them) is corrected from the few
+    frames those vertices are seen in, and vertices never seen keep the start."""
+    from suitcap.body.modes import _frame_coefficients, _missing_data_pca
+
+    rng = np.random.default_rng(3)
+    k, n, r = 200, 60, 2
+    mean = rng.normal(0, 1, (n, 3))
+    modes = rng.normal(0, 1, (r, n, 3))
+    c = rng.normal(0, 1, (k, r))
+    d = mean[None] + np.einsum("fp,pic->fic", c, modes) + rng.normal(0, 0.05, (k, n, 3))
+    obs = rng.random((k, n)) < 0.9
+    rare, never = np.arange(5), np.arange(5, 8)
+    obs[:, rare] = rng.random((k, len(rare))) < 0.08  # ~16 frames each
+    obs[:, never] = False
+    start = modes.copy()
+    start[:, rare] *= 0.4
+    start[:, never] *= 0.4
+    m2, b2, rep = _missing_data_pca(d, obs, mean, start, iterations=10, prior_frames=5.0)
+    assert rep["observed_rms_mm"][-1] < 1.2 * 0.05 * np.sqrt(3)  # the observed entries fit to their noise
+
+    def hidden_error(mu, b):
+        cf = _frame_coefficients(d, obs, mu, b, 1.0)
+        y = mu[None] + np.einsum("fp,pic->fic", cf, b)
+        truth = mean[None] + np.einsum("fp,pic->fic", c, modes)
+        h = ~obs[:, rare]
+        return np.sqrt(((y[:, rare] - truth[:, rare]) ** 2).sum(2)[h].mean())
+
+    before, after = hidden_error(mean, start), hidden_error(m2, b2)
+    print(f"rarely seen vertices, hidden frames: RMS {before:.3f} -> {after:.3f}")
+    assert after < 0.4 * before, (before, after)  # measured 1.49 -> 0.45 (the prior of 5 frames keeps a bias)
+    # a vertex no frame shows keeps what the start gives it (the modes are re-expressed, the field is the same)
+    y0 = mean[None] + np.einsum("fp,pic->fic", _frame_coefficients(d, obs, mean, start, 1.0), start)
+    y1 = m2[None] + np.einsum("fp,pic->fic", _frame_coefficients(d, obs, m2, b2, 1.0), b2)
+    assert np.abs(y1[:, never] - y0[:, never]).max() < 0.35 * np.abs(y0[:, never]).max()
+
+
 def test_displacement_modes_are_learned_and_round_trip(tmp_path, models):
     """learn_modes (pose fits, unposing, hole filling, SVD) finds a displacement pattern planted in a synthetic
     sequence, and the model file keeps the modes (Python writer, C++ reader, Python reader)."""

@@ -127,6 +127,13 @@ def _modes_arg(sp):
         help="displacement modes learned from the training points and stored in the model (default 8; 0: none; "
         'docs/body.md "Displacement modes")',
     )
+    sp.add_argument(
+        "--modes-iterations",
+        type=int,
+        default=None,
+        help="missing-data refits of the modes on the observed displacements (default 10; 0: the hole-filled PCA "
+        "alone)",
+    )
 
 
 def _set_arg(sp):
@@ -199,6 +206,7 @@ def run(a) -> int:
                 quiet=a.quiet,
                 paper_weights=a.paper_weights,
                 modes=a.modes,
+                modes_iterations=a.modes_iterations,
             )
             if a.report:
                 from .run import _atomic_json
@@ -234,6 +242,7 @@ def run(a) -> int:
                     {"max_rounds": a.rounds, "num_threads": a.threads},
                     quiet=a.quiet,
                     modes=a.modes,
+                    modes_iterations=a.modes_iterations,
                 )
             summary["fill"], xyz, _ = fill(refined, pts, a.out, "laplacian", a.fps, quiet=a.quiet)
             summary["fit_error_mm"] = {

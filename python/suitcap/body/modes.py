@@ -21,12 +21,19 @@ import numpy as np
 from .model import ActorModel, inverse_skin
 from .register import SequencePoints
 
-__all__ = ["learn_modes", "observed_displacements", "DEFAULT_RANK"]
+__all__ = ["learn_modes", "observed_displacements", "DEFAULT_RANK", "ALS_ITERATIONS"]
 
 # Modes kept by default: on the studio's held-out yoga, breathing recovered at naturally hidden chest corners with
 # a model refined on 80 calisthenics frames: 0.62 without modes, 0.72 / 0.79 / 0.76 with 4 / 8 / 16; on the whole
 # calisthenics (310 frames): 0.81 without, 0.83 / 0.84 / 0.83 (docs/body.md "Displacement modes").
 DEFAULT_RANK = 8
+# Alternating least squares on the observed entries after the hole-filled PCA (``_missing_data_pca``). On the whole
+# calisthenics (310 frames) it raised the breathing recovered at naturally hidden chest corners from 0.84 to 0.92 of
+# the truth's (prior weight 2 / 5 / 20 frames: 0.93 / 0.92 / 0.90; 30 iterations 0.91) and lowered the hidden-corner
+# error (seen in other frames: median / p95 0.29 / 1.87 → 0.23 / 1.53 mm); on the 80-frame training the breathing
+# went 0.80 → 0.76 (docs/body.md "Displacement modes").
+ALS_ITERATIONS = 10
+ALS_PRIOR_FRAMES = 5.0
 
 
 def observed_displacements(
@@ -58,6 +65,8 @@ def learn_modes(
     rank: int = DEFAULT_RANK,
     threads: int = 2,
     max_displacement_mm: float = 80.0,
+    als_iterations: int = ALS_ITERATIONS,
+    als_prior_frames: float = ALS_PRIOR_FRAMES,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """(mean (N, 3), modes (rank, N, 3), report) from a training sequence's labeled points."""
     from suitcap import _core
@@ -72,18 +81,70 @@ def learn_modes(
         raise ValueError(f"{points.source}: displacement modes need at least 2 frames with labeled points")
     filled, fill_rep = _core.body_hole_fill(text, disp, obs, {"threads": threads})
     x = filled[used]
-    mean = x.mean(0)
-    n = model.num_vertices
-    _, s, vt = np.linalg.svd((x - mean).reshape(len(x), -1), full_matrices=False)
-    r = min(rank, len(s))
-    modes = (vt[:r] * (s[:r, None] / np.sqrt(len(x)))).reshape(r, n, 3)
+    mean, modes, s = _pca(x, rank)
+    r = len(modes)
     energy = s**2
+    als = {}
+    if als_iterations > 0:
+        mean, modes, als = _missing_data_pca(disp[used], obs[used], mean, modes, als_iterations, als_prior_frames)
     report = {
         "rank": int(r),
         "frames": int(used.sum()),
         "singular_values": [float(v) for v in s[: max(r, 12)]],
         "explained_fraction": float(energy[:r].sum() / max(energy.sum(), 1e-300)),
         "hole_fill_unknowns": int(fill_rep["unknowns"]),
+        "als": als,
         "seconds": time.time() - t0,
     }
     return mean, modes, report
+
+
+def _pca(x: np.ndarray, rank: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean (N, 3), the first rank modes (r, N, 3) scaled to unit-variance coefficients, all singular values."""
+    mean = x.mean(0)
+    _, s, vt = np.linalg.svd((x - mean).reshape(len(x), -1), full_matrices=False)
+    r = min(rank, len(s))
+    return mean, (vt[:r] * (s[:r, None] / np.sqrt(len(x)))).reshape(r, *x.shape[1:]), s
+
+
+def _frame_coefficients(d, o, mean, modes, ridge):
+    """Per frame, ridge least squares of the mode coefficients on its observed displacements (as the inpainter)."""
+    k, r = len(d), len(modes)
+    b = modes.reshape(r, -1, 3)
+    c = np.zeros((k, r))
+    for f in range(k):
+        bi = b[:, o[f]].reshape(r, -1)  # (r, 3 n_obs)
+        y = (d[f, o[f]] - mean[o[f]]).reshape(-1)
+        c[f] = np.linalg.solve(bi @ bi.T + ridge * np.eye(r), bi @ y)
+    return c
+
+
+def _missing_data_pca(d, o, mean0, modes0, iterations, prior_frames, ridge=1.0):
+    """Mean and modes fitted to the observed entries only (alternating least squares, "PCA with missing data").
+
+    The hole-filled field's PCA is the start, and the prior each vertex is pulled to with the weight of
+    ``prior_frames`` observed frames: a vertex seen in many frames gets the loadings its own observations give
+    (the hole filling's harmonic values in its hidden frames attenuate them: at chest corners seen in a fifth of
+    the training frames the modes carried less than half of their breathing), one seen in none keeps the start.
+    Returns (mean (N, 3), modes (r, N, 3) re-orthogonalised to unit-variance coefficients, report).
+    """
+    k, n = o.shape
+    r = len(modes0)
+    prior = np.concatenate([mean0[None], modes0], 0)  # (r + 1, N, 3)
+    theta = prior.copy()
+    of = o.astype(np.float64)
+    lam = float(prior_frames)
+    rms = []
+    for _ in range(iterations):
+        c = _frame_coefficients(d, o, theta[0], theta[1:], ridge)
+        c1 = np.concatenate([np.ones((k, 1)), c], 1)  # (k, r + 1)
+        a = np.einsum("fi,fp,fq->ipq", of, c1, c1) + lam * np.eye(r + 1)[None]
+        rhs = np.einsum("fi,fp,fic->ipc", of, c1, d) + lam * prior.transpose(1, 0, 2)
+        theta = np.linalg.solve(a, rhs).transpose(1, 0, 2)  # (r + 1, N, 3)
+        pred = theta[0][None] + np.einsum("fp,pic->fic", c, theta[1:])
+        rms.append(float(np.sqrt(((pred - d) ** 2).sum(2)[o].mean())))
+    # the whole fields the fitted factors give, re-expressed as a PCA (orthogonal modes, unit-variance coefficients)
+    c = _frame_coefficients(d, o, theta[0], theta[1:], ridge)
+    y = theta[0][None] + np.einsum("fp,pic->fic", c, theta[1:])
+    mean, modes, _ = _pca(y, r)
+    return mean, modes, {"iterations": iterations, "prior_frames": lam, "observed_rms_mm": rms}

@@ -208,10 +208,12 @@ def refine_model(
     quiet=False,
     paper_weights: bool = False,
     modes: int | None = None,
+    modes_iterations: int | None = None,
 ):
     """L_A refinement of ``model_path`` on ``points`` → ``out``; returns the report. ``modes``: displacement modes
     learned from ``points`` with the refined model and stored in it (``suitcap.body.modes``; None: the default
-    rank, 0: none).
+    rank, 0: none); ``modes_iterations``: their missing-data refits (None: ``modes.ALS_ITERATIONS``, 0: the
+    hole-filled PCA alone).
 
     The paper's eq. 6 averages L_f over all ΣP points while λ_g = 1000 and λ_J = 1 are absolute, so used literally
     the regularisers outweigh the fit (a joint moved 10 mm costs 100 mm², as much as every point being 10 mm
@@ -241,13 +243,17 @@ def refine_model(
     model = model_from_json(json.loads(refined), "refined model")
     if "corner_vertices" in _provenance(model_path):
         model.provenance["corner_vertices"] = _provenance(model_path)["corner_vertices"]
-    from .modes import DEFAULT_RANK, learn_modes
+    from .modes import ALS_ITERATIONS, DEFAULT_RANK, learn_modes
 
     rank = DEFAULT_RANK if modes is None else int(modes)
     modes_rep = None
     if rank > 0:
         model.mode_mean, model.modes, modes_rep = learn_modes(
-            model, points, rank, threads=int(options.get("num_threads", 2))
+            model,
+            points,
+            rank,
+            threads=int(options.get("num_threads", 2)),
+            als_iterations=ALS_ITERATIONS if modes_iterations is None else int(modes_iterations),
         )
         model.provenance["displacement_modes"] = modes_rep
         _log(
