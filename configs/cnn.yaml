@@ -10,6 +10,12 @@ corner_detector:
   threshold: 0.3
   refine: true
   threads: 1
+  # CornerVerifyNet, a second look at the corners CornerdetNet scores below verify_below (docs/cnn.md "Verifier"):
+  # the shipped models/cornerdet/cornerverify.pt (lib/suitcap/models/cornerverify.pt) at its threshold, which keeps
+  # 99.9 % of the validation captures' true corners. verify_threshold: 0 turns it off.
+  verify_threshold: 0.0775032714009285  # models/cornerdet/cornerverify.json
+  verifier_sha256: 1a060887b546309773adc3e0cb26716458bf3b935c5b1a92856bb08561d8373b
+  verify_below: 0.95
 candidate_quads:
   max_edge_px: 60
 quad_classifier:

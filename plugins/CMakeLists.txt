@@ -57,6 +57,18 @@ if(TARGET suitcap::torch)
     COMMAND ${CMAKE_COMMAND} -E copy_if_different ${PROJECT_SOURCE_DIR}/models/cornerdet/cornerdet.pt ${SUITCAP_MODEL_DIR}/cornerdet.pt
     COMMENT "shipped CornerdetNet model" VERBATIM)
   install(FILES ${PROJECT_SOURCE_DIR}/models/cornerdet/cornerdet.pt DESTINATION ${SUITCAP_PLUGIN_DEST}/../models)
+  # CornerVerifyNet, the detector's optional second look (verify_threshold > 0; configs/cnn.yaml).
+  set(_verifier ${PROJECT_SOURCE_DIR}/models/cornerdet/cornerverify.pt)
+  if(EXISTS ${_verifier})
+    add_custom_command(OUTPUT ${SUITCAP_MODEL_DIR}/cornerverify.pt
+      COMMAND ${CMAKE_COMMAND} -E copy_if_different ${_verifier} ${SUITCAP_MODEL_DIR}/cornerverify.pt
+      DEPENDS ${_verifier} COMMENT "shipped CornerVerifyNet model" VERBATIM)
+    add_custom_target(suitcap_cornerverify_model DEPENDS ${SUITCAP_MODEL_DIR}/cornerverify.pt)
+    add_dependencies(suitcap_cnn suitcap_cornerverify_model)
+    install(FILES ${_verifier} DESTINATION ${SUITCAP_PLUGIN_DEST}/../models)
+  else()
+    message(STATUS "models/cornerdet/cornerverify.pt not found: the cnn corner detector is built without its verifier")
+  endif()
 
   # RejectorNet + RecogNet quad classifier (plugin name `cnn` too: the registry
   # keys on (stage, name)); its shipped models are its defaults, next to

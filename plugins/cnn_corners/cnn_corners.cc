@@ -12,7 +12,11 @@
 //   3. clustering: of two corners closer than cluster_px the lower logit goes;
 //   4. refinement: 9 re-crops perturbed around each corner, the positions of
 //      those with a positive logit averaged, then clustering once more;
-//   5. corners closer than border_px to the image border are dropped.
+//   5. corners closer than border_px to the image border are dropped;
+//   6. optional verifier (verify_threshold > 0): CornerVerifyNet reads a 32x32
+//      patch around each corner scored below verify_below
+//      (suitcap.cnn.verifier) and the corner stays iff sigmoid(logit) >=
+//      verify_threshold.
 //
 // The model is pinned: its SHA-256 (option sha256) and its signature (the
 // file's suitcap.json extra file and a dry run) are checked at load. libtorch
@@ -26,6 +30,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
+#include <optional>
 #include <sstream>
 
 #include "cnn_common/model_file.h"
@@ -41,10 +46,45 @@ constexpr float kSkippedLogit = -30.0f;
 
 using cnn_plugin::Sha256Hex;
 
-// The shipped model: <this library's directory>/../models/cornerdet.pt.
-std::filesystem::path DefaultModel() {
+constexpr int kPatch = 32;   // CornerVerifyNet input (suitcap.cnn.verifier.PATCH)
+
+// The shipped models: <this library's directory>/../models/<name>.
+std::filesystem::path DefaultModel(const char* name) {
   const std::filesystem::path dir = cnn_plugin::ShippedModelDir();
-  return dir.empty() ? dir : dir / "cornerdet.pt";
+  return dir.empty() ? dir : dir / name;
+}
+
+// Reads a model file, checks its pinned SHA-256 and loads it with its
+// suitcap.json signature; errors name `where`.
+torch::jit::Module LoadPinned(const std::filesystem::path& path, const std::string& sha256, const std::string& where,
+                              nlohmann::json* meta) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw Error(where + ": file not found");
+  std::stringstream ss;
+  ss << f.rdbuf();
+  const std::string bytes = ss.str();
+  if (!sha256.empty()) {
+    std::string want = sha256;
+    std::transform(want.begin(), want.end(), want.begin(), ::tolower);
+    const std::string got = Sha256Hex(bytes);
+    if (got != want) throw Error(where + ": SHA-256 " + got + " does not match the pinned " + want);
+  }
+  torch::jit::ExtraFilesMap extra{{"suitcap.json", ""}};
+  torch::jit::Module module;
+  try {
+    std::istringstream in(bytes);
+    module = torch::jit::load(in, torch::kCPU, extra);
+  } catch (const std::exception& e) {
+    std::string msg = e.what();
+    throw Error(where + ": not a TorchScript model (" + msg.substr(0, msg.find('\n')) + ")");
+  }
+  module.eval();
+  try {
+    *meta = nlohmann::json::parse(extra["suitcap.json"]);
+  } catch (const std::exception&) {
+    throw Error(where + ": no suitcap.json signature in the model file");
+  }
+  return module;
 }
 
 class CnnCornerDetector : public CornerDetector {
@@ -71,6 +111,18 @@ class CnnCornerDetector : public CornerDetector {
     double border_px = 3.0;
     // libtorch intra-op threads (process-wide setting); 0 = leave as is.
     int threads = 1;
+    // CornerVerifyNet: a corner stays iff sigmoid(logit) >= this; 0 = no
+    // verifier (configs/cnn.yaml: the shipped verifier's threshold).
+    double verify_threshold = 0.0;
+    // TorchScript CornerVerifyNet; "" = the shipped one
+    // (lib/suitcap/models/cornerverify.pt).
+    std::string verifier_model = "";
+    // Expected SHA-256 of the verifier file; "" = not checked.
+    std::string verifier_sha256 = "";
+    // Only corners CornerdetNet scores below this are verified (the surer
+    // ones are nearly all true: on the held-out test, verifying 41 % of the
+    // detections removes as many false positives as verifying all).
+    double verify_below = 0.95;
 
     bool Check(std::string* error) const {
       auto fail = [&](const std::string& m) {
@@ -83,9 +135,14 @@ class CnnCornerDetector : public CornerDetector {
       if (tile_cells < 1 || tile_cells > 512) return fail("'tile_cells': must be in [1, 512]");
       if (!(border_px >= 0)) return fail("'border_px': must be >= 0");
       if (threads < 0) return fail("'threads': must be >= 0");
-      if (!sha256.empty() &&
-          (sha256.size() != 64 || sha256.find_first_not_of("0123456789abcdefABCDEF") != std::string::npos)) {
-        return fail("'sha256': must be 64 hex digits");
+      if (!(verify_threshold >= 0 && verify_threshold < 1)) return fail("'verify_threshold': must be in [0, 1)");
+      if (!(verify_below > 0 && verify_below <= 1)) return fail("'verify_below': must be in (0, 1]");
+      for (const auto& [name, hash] : {std::pair<const char*, const std::string*>{"sha256", &sha256},
+                                       {"verifier_sha256", &verifier_sha256}}) {
+        if (!hash->empty() &&
+            (hash->size() != 64 || hash->find_first_not_of("0123456789abcdefABCDEF") != std::string::npos)) {
+          return fail(std::string("'") + name + "': must be 64 hex digits");
+        }
       }
       return true;
     }
@@ -103,40 +160,23 @@ class CnnCornerDetector : public CornerDetector {
              "pre-filter: skip windows with a smaller grey range (0..1)")
         .Add("tile_cells", &Options::tile_cells, "pre-filter tile size (cells)")
         .Add("border_px", &Options::border_px, "drop corners closer than this to the border (px)")
-        .Add("threads", &Options::threads, "libtorch intra-op threads (process-wide; 0 = unchanged)");
+        .Add("threads", &Options::threads, "libtorch intra-op threads (process-wide; 0 = unchanged)")
+        .Add("verify_threshold", &Options::verify_threshold,
+             "CornerVerifyNet: keep a corner iff sigmoid(logit) >= this (0: no verifier)")
+        .Add("verifier_model", &Options::verifier_model,
+             "TorchScript CornerVerifyNet file (\"\": the shipped verifier)")
+        .Add("verifier_sha256", &Options::verifier_sha256, "expected SHA-256 of the verifier file (\"\": unchecked)")
+        .Add("verify_below", &Options::verify_below,
+             "only corners scored below this are verified (1: all)");
     return b;
   }
 
   explicit CnnCornerDetector(const Options& o) : o_(o) {
-    path_ = o_.model.empty() ? DefaultModel() : std::filesystem::path(o_.model);
+    path_ = o_.model.empty() ? DefaultModel("cornerdet.pt") : std::filesystem::path(o_.model);
     const std::string where = "model '" + path_.string() + "'";
-    std::ifstream f(path_, std::ios::binary);
-    if (!f) throw Error(where + ": file not found");
-    std::stringstream ss;
-    ss << f.rdbuf();
-    const std::string bytes = ss.str();
-    if (!o_.sha256.empty()) {
-      std::string want = o_.sha256;
-      std::transform(want.begin(), want.end(), want.begin(), ::tolower);
-      const std::string got = Sha256Hex(bytes);
-      if (got != want) throw Error(where + ": SHA-256 " + got + " does not match the pinned " + want);
-    }
     if (o_.threads > 0) at::set_num_threads(o_.threads);
-    torch::jit::ExtraFilesMap extra{{"suitcap.json", ""}};
-    try {
-      std::istringstream in(bytes);
-      module_ = torch::jit::load(in, torch::kCPU, extra);
-    } catch (const std::exception& e) {
-      std::string msg = e.what();
-      throw Error(where + ": not a TorchScript model (" + msg.substr(0, msg.find('\n')) + ")");
-    }
-    module_.eval();
     nlohmann::json meta;
-    try {
-      meta = nlohmann::json::parse(extra["suitcap.json"]);
-    } catch (const std::exception&) {
-      throw Error(where + ": no suitcap.json signature in the model file");
-    }
+    module_ = LoadPinned(path_, o_.sha256, where, &meta);
     if (meta.value("format", "") != "suitcap.cornerdet" || meta.value("version", 0) != 1 ||
         meta.value("cell", 0) != kCell || meta.value("margin", 0) != kMargin) {
       throw Error(where + ": signature " + meta.dump() + ", expected suitcap.cornerdet v1, cell 8, margin 6");
@@ -145,6 +185,19 @@ class CnnCornerDetector : public CornerDetector {
     auto [lg, of] = Run(torch::zeros({1, 1, kWindow + kCell, kWindow}));
     if (lg.sizes() != torch::IntArrayRef({1, 1, 2, 1}) || of.sizes() != torch::IntArrayRef({1, 2, 2, 1})) {
       throw Error(where + ": outputs must be (logits [N,1,h,w], offsets [N,2,h,w])");
+    }
+    if (o_.verify_threshold > 0) {
+      const std::filesystem::path vp =
+          o_.verifier_model.empty() ? DefaultModel("cornerverify.pt") : std::filesystem::path(o_.verifier_model);
+      const std::string vwhere = "verifier_model '" + vp.string() + "'";
+      nlohmann::json vmeta;
+      verifier_ = LoadPinned(vp, o_.verifier_sha256, vwhere, &vmeta);
+      if (vmeta.value("format", "") != "suitcap.cornerverify" || vmeta.value("version", 0) != 1 ||
+          vmeta.value("patch", 0) != kPatch) {
+        throw Error(vwhere + ": signature " + vmeta.dump() + ", expected suitcap.cornerverify v1, patch 32");
+      }
+      const torch::Tensor out = verifier_->forward({torch::zeros({2, 1, kPatch, kPatch})}).toTensor();
+      if (out.sizes() != torch::IntArrayRef({2})) throw Error(vwhere + ": output must be logits [N]");
     }
   }
 
@@ -236,6 +289,7 @@ class CnnCornerDetector : public CornerDetector {
       if (d.x < b || d.y < b || d.x > w - 1 - b || d.y > h - 1 - b) continue;
       out.push_back({d.x, d.y, 1.0 / (1.0 + std::exp(-d.logit))});
     }
+    if (verifier_ && !out.empty()) out = Verify(all, extra, h, w, out);
     return out;
   }
 
@@ -313,9 +367,38 @@ class CnnCornerDetector : public CornerDetector {
     }
   }
 
+  // CornerVerifyNet on the 32x32 patch around each corner, as
+  // suitcap.cnn.verifier.patches: centred on (floor(x + 0.5), floor(y + 0.5)),
+  // the centre clamped to [-2, size + 1], edge-replicated (`all` is the image
+  // padded by margin + extra >= 18 px on every side).
+  std::vector<Corner> Verify(const torch::Tensor& all, int extra, int h, int w, const std::vector<Corner>& in) {
+    const int pad = kMargin + extra;
+    std::vector<torch::Tensor> crops;
+    std::vector<size_t> which;  // the corners verified
+    for (size_t k = 0; k < in.size(); ++k) {
+      const Corner& c = in[k];
+      if (!(c.score < o_.verify_below)) continue;
+      which.push_back(k);
+      const int cx = std::clamp(static_cast<int>(std::floor(c.x + 0.5)), -2, w + 1) + pad;
+      const int cy = std::clamp(static_cast<int>(std::floor(c.y + 0.5)), -2, h + 1) + pad;
+      crops.push_back(all[0].slice(1, cy - kPatch / 2, cy + kPatch / 2).slice(2, cx - kPatch / 2, cx + kPatch / 2));
+    }
+    if (crops.empty()) return in;
+    const torch::Tensor logits = verifier_->forward({torch::stack(crops)}).toTensor().contiguous();
+    auto L = logits.accessor<float, 1>();
+    const double thr = std::log(o_.verify_threshold / (1 - o_.verify_threshold));
+    std::vector<char> drop(in.size(), 0);
+    for (size_t m = 0; m < which.size(); ++m) drop[which[m]] = !(static_cast<double>(L[m]) >= thr);
+    std::vector<Corner> out;
+    for (size_t k = 0; k < in.size(); ++k)
+      if (!drop[k]) out.push_back(in[k]);
+    return out;
+  }
+
   Options o_;
   std::filesystem::path path_;
   torch::jit::Module module_;
+  std::optional<torch::jit::Module> verifier_;
 };
 
 }  // namespace
@@ -323,4 +406,4 @@ class CnnCornerDetector : public CornerDetector {
 
 SUITCAP_CORNER_DETECTOR_PLUGIN(
     suitcap::CnnCornerDetector, "cnn", "1.0.0",
-    "CornerdetNet (paper A.1) on libtorch: FCN + pre-filter + 3 px clustering + re-crops")
+    "CornerdetNet (paper A.1) on libtorch: FCN + pre-filter + 3 px clustering + re-crops + CornerVerifyNet")

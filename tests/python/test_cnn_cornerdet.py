@@ -138,9 +138,15 @@ def _cnn_plugin_dirs():
     return [d for d in dirs if os.path.isfile(os.path.join(d, "suitcap_cnn.suitcap-plugin.json"))]
 
 
-def test_cpp_plugin_matches_python(heldout_capture):
-    """The libtorch plugin `cnn` and suitcap.cnn.cornerdet.detect agree to 1e-4 px on a studio image."""
+VERIFIER = os.path.join(ROOT, "models", "cornerdet", "cornerverify.pt")
+
+
+@pytest.mark.parametrize("verify", [False, True])
+def test_cpp_plugin_matches_python(heldout_capture, verify):
+    """The libtorch plugin `cnn` and suitcap.cnn.cornerdet.detect agree to 1e-4 px on a studio image, without and
+    with the shipped verifier."""
     import suitcap
+    from suitcap.cnn import verifier as vf
 
     try:
         core = suitcap.core()
@@ -150,15 +156,68 @@ def test_cpp_plugin_matches_python(heldout_capture):
     if not dirs:
         pytest.skip("the cnn plugin is not built (it needs the torch wheel at build time)")
     meta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "model.json")))
+    vmeta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "cornerverify.json")))
     cfg = os.path.join(ROOT, "configs", "cnn.yaml")
-    over = [f"corner_detector.model={os.path.abspath(SHIPPED)}", f"corner_detector.sha256={meta['sha256']}"]
+    thr = vmeta["threshold"] if verify else 0.0
+    over = [
+        f"corner_detector.model={os.path.abspath(SHIPPED)}",
+        f"corner_detector.sha256={meta['sha256']}",
+        f"corner_detector.verify_threshold={thr!r}",
+        f"corner_detector.verifier_model={os.path.abspath(VERIFIER)}",
+        f"corner_detector.verifier_sha256={vmeta['sha256']}",
+    ]
     pipe = core.Pipeline(cfg, over, dirs[:1] + list(suitcap.plugin_dirs()))
     model = cd.load(SHIPPED)
+    ver = vf.load(VERIFIER, vmeta["sha256"])
     for cam in ("cam00", "cam01"):
         path = heldout_capture / "images" / cam / "000000.png"
         img8 = __import__("cv2").imread(str(path), 0)
         cpp = np.array(pipe.detect_corners(img8), np.float64).reshape(-1, 3)
-        py = cd.detect(model, img8)
+        py = cd.detect(model, img8, cd.DetectOptions(verify_threshold=thr), ver)
         assert len(cpp) == len(py) > 50
         np.testing.assert_allclose(cpp[:, :2], py[:, :2], atol=1e-4)
         np.testing.assert_allclose(cpp[:, 2], py[:, 2], atol=1e-4)
+
+
+def test_cpp_plugin_verifier_errors(tmp_path):
+    """Bad verifier options and files: errors naming the option and the file."""
+    import suitcap
+
+    try:
+        core = suitcap.core()
+    except ImportError:
+        pytest.skip("suitcap._core is not built")
+    dirs = _cnn_plugin_dirs()
+    if not dirs:
+        pytest.skip("the cnn plugin is not built (it needs the torch wheel at build time)")
+    cfg = os.path.join(ROOT, "configs", "cnn.yaml")
+    pdirs = dirs[:1] + list(suitcap.plugin_dirs())
+    with pytest.raises(Exception, match="verify_threshold"):
+        core.Pipeline(cfg, ["corner_detector.verify_threshold=1.5"], pdirs)
+    missing = str(tmp_path / "nope.pt")
+    with pytest.raises(Exception, match="verifier_model '.*nope.pt': file not found"):
+        core.Pipeline(cfg, [f"corner_detector.verifier_model={missing}", "corner_detector.verifier_sha256="], pdirs)
+    with pytest.raises(Exception, match="does not match the pinned"):
+        core.Pipeline(cfg, [f"corner_detector.verifier_model={VERIFIER}", "corner_detector.verifier_sha256=" + "0" * 64],
+                      pdirs)  # fmt: skip
+    with pytest.raises(Exception, match="expected suitcap.cornerverify"):  # a CornerdetNet given as the verifier
+        core.Pipeline(cfg, [f"corner_detector.verifier_model={SHIPPED}", "corner_detector.verifier_sha256="], pdirs)
+
+
+def test_shipped_verifier_on_heldout_studio_scene(heldout_capture):
+    """The shipped CornerVerifyNet at its threshold removes false positives at a small cost in recall."""
+    from suitcap.cnn import verifier as vf
+    from suitcap.cnn.train_cornerdet import score
+
+    vmeta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "cornerverify.json")))
+    model, ver = cd.load(SHIPPED), vf.load(VERIFIER, vmeta["sha256"])
+    samples = data.load_capture(heldout_capture)
+    off = score(model, samples)
+    on = score(model, samples, cd.DetectOptions(verify_threshold=vmeta["threshold"]), ver)
+    print(f"recall {off['recall']:.4f} -> {on['recall']:.4f}, precision {off['precision']:.4f} -> {on['precision']:.4f}")
+    # Measured (seed 4242, 766 visible corners): recall 0.9830 -> 0.9830, precision 0.7397 -> 0.8451. Bounds a little
+    # looser: another torch build may move single detections (one corner is 0.13 % of recall here).
+    assert on["recall"] >= off["recall"] - 0.003, (off, on)
+    assert on["precision"] >= off["precision"] + 0.08, (off, on)
+    assert on["precision"] >= 0.82, on
+    assert on["loc_err_px"]["p99"] <= off["loc_err_px"]["p99"] + 0.05, (off, on)

@@ -32,7 +32,10 @@ Post-processing (``detect``), mirrored by the C++ plugin ``cnn`` (plugins/cnn_co
    in the cell), the positions predicted by those with a positive logit averaged; then the
    clustering once more (two detections of one corner can converge on it);
 5. corners closer than ``border_px`` to the image border are dropped (the window there is
-   mostly replicated padding, and the truth calls such corners hidden).
+   mostly replicated padding, and the truth calls such corners hidden);
+6. optional verifier (``verify_threshold`` > 0, ``detect(..., verifier=)``): CornerVerifyNet
+   (``suitcap.cnn.verifier``) reads a 32×32 patch around each corner scored below ``verify_below``
+   and keeps it iff sigmoid(logit) ≥ ``verify_threshold``.
 """
 
 from __future__ import annotations
@@ -114,6 +117,8 @@ class DetectOptions:
     min_contrast: float = 0.0
     tile_cells: int = 16  # pre-filter granularity: tiles of tile_cells² cells
     border_px: float = 3.0  # drop corners closer than this to the image border
+    verify_threshold: float = 0.0  # CornerVerifyNet (suitcap.cnn.verifier): keep iff sigmoid(logit) >= this; 0 = off
+    verify_below: float = 0.95  # only corners scored below this are verified (the surer ones are nearly all true)
 
 
 def fcn(model, img: torch.Tensor, opt: DetectOptions) -> tuple[torch.Tensor, torch.Tensor]:
@@ -203,8 +208,9 @@ def refine(model, img: torch.Tensor, xy: np.ndarray) -> np.ndarray:
 
 
 @torch.no_grad()
-def detect(model, image: np.ndarray, opt: DetectOptions | None = None) -> np.ndarray:
-    """Corners of a grey image (H, W) float in [0, 1] (or uint8): (N, 3) array of x, y, score."""
+def detect(model, image: np.ndarray, opt: DetectOptions | None = None, verifier=None) -> np.ndarray:
+    """Corners of a grey image (H, W) float in [0, 1] (or uint8): (N, 3) array of x, y, score. With a verifier
+    (``suitcap.cnn.verifier.load``) and ``opt.verify_threshold`` > 0, only the corners it keeps."""
     opt = opt or DetectOptions()
     if image.dtype == np.uint8:
         image = image.astype(np.float32) / 255.0
@@ -226,7 +232,15 @@ def detect(model, image: np.ndarray, opt: DetectOptions | None = None) -> np.nda
     b = opt.border_px
     inside = (xy[:, 0] >= b) & (xy[:, 1] >= b) & (xy[:, 0] <= w - 1 - b) & (xy[:, 1] <= h - 1 - b)
     score = 1.0 / (1.0 + np.exp(-lg))
-    return np.hstack([xy, score[:, None]])[inside]
+    out = np.hstack([xy, score[:, None]])[inside]
+    if verifier is not None and opt.verify_threshold > 0 and len(out):
+        from .verifier import keep
+
+        check = out[:, 2] < opt.verify_below
+        ok = np.ones(len(out), dtype=bool)
+        ok[check] = keep(verifier, image, out[check, :2], opt.verify_threshold)
+        out = out[ok]
+    return out
 
 
 # --------------------------------------------------------------------------

@@ -46,7 +46,7 @@ def _fp_xjunctions(truth: dict, image: np.ndarray, det: np.ndarray, tol: float =
     return int((data.xjunction_response(image, det[un, :2]) >= data.XJ_RESPONSE_MIN).sum())
 
 
-def score(model, samples, opt: cd.DetectOptions | None = None) -> dict:
+def score(model, samples, opt: cd.DetectOptions | None = None, verifier=None) -> dict:
     """The scorer's corner metrics (Table 2) of detect() summed over samples, plus seconds per image.
 
     Also fp_xjunction (FPs on X-junctions the truth omits, see _fp_xjunctions) and
@@ -56,7 +56,7 @@ def score(model, samples, opt: cd.DetectOptions | None = None) -> dict:
     errs, secs = [], 0.0
     for s in samples:
         t0 = time.perf_counter()
-        det = cd.detect(model, s.image, opt)
+        det = cd.detect(model, s.image, opt, verifier)
         secs += time.perf_counter() - t0
         r = eval_image(s.truth, {"corners": det.tolist()})
         r["fp_xjunction"] = _fp_xjunctions(s.truth, s.image, det)

@@ -1,0 +1,386 @@
+"""CornerVerifyNet: a second look at every CornerdetNet detection, with more context (docs/cnn.md "Verifier").
+
+CornerdetNet decides from a 20×20 window (paper A.1). Most of its false positives look like X-junctions in that
+window and are told apart only by what is around them: glyph strokes inside a white square, a square's corner
+against the background at the suit's silhouette, crossing lines of the backdrop. The verifier reads a 32×32 patch
+centred on each detection and keeps it iff sigmoid(logit) ≥ ``verify_threshold`` (chosen on the validation
+captures to keep 99.9 % of their true corners).
+
+    input   x       float32 [N, 1, 32, 32], grey in [0, 1]: image rows cy − 16 … cy + 15, columns cx − 16 … cx + 15,
+                    cx = floor(x + 0.5), cy = floor(y + 0.5), edge-replicated outside the image
+    output  logits  float32 [N]
+
+Layers: per-patch normalisation (zero mean, unit std), conv 4×4 stride 4 (16 channels, 32² → 8²), conv 3×3 (32),
+conv 3×3 stride 2 (48, → 4²), each with BN + ReLU, FC 768 → 48 → 1; ~0.3 M multiply-adds per detection. (A
+first version with three full-resolution 3×3 conv + max-pool blocks, 1.2 M multiply-adds, removed 49.4 % instead
+of 47.9 % of the test negatives but ran 7× slower: small-channel 3×3 convolutions at full resolution reach a few
+GFLOP/s on a CPU.)
+
+Training data (``collect``): the shipped CornerdetNet run on the ``suitcap.cnn.data`` captures; a detection is
+positive when the scorer matches it to a visible corner (τ = 1.5 px) or it lies on an X-junction the truth lists
+in ``ignore_xy`` (real junctions the quad stage rejects, as CornerdetNet's own labels), ignored near an
+``ambiguous`` corner, negative otherwise.
+
+    python -m suitcap.cnn.verifier collect --data /tmp/cnn/data --out /tmp/cnn/verify
+    python -m suitcap.cnn.verifier train --samples /tmp/cnn/verify --out models/cornerdet --steps 3000
+
+``cornerdet.detect(model, image, DetectOptions(verify_threshold=t), verifier=load(...))`` and the ``cnn`` corner
+plugin's ``verify_threshold`` / ``verifier_model`` options run it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from .cornerdet import ModelError, sha256_file
+
+PATCH = 32
+HALF = PATCH // 2
+STORE = PATCH + 4  # stored samples: ±2 px of room for the position jitter
+FORMAT, VERSION = "suitcap.cornerverify", 1
+KEEP_POSITIVES = 0.999  # the threshold keeps this fraction of the validation positives
+
+
+class CornerVerifyNet(nn.Module):
+    """See the module docstring."""
+
+    def __init__(self, channels=(16, 32, 48), hidden=48):
+        super().__init__()
+        c1, c2, c3 = channels
+        self.channels, self.hidden = tuple(channels), hidden
+
+        def conv(a, b, k, stride, pad):
+            return [nn.Conv2d(a, b, k, stride=stride, padding=pad, bias=False), nn.BatchNorm2d(b), nn.ReLU()]
+
+        # 32² -(4×4 / 4)-> 8² -(3×3)-> 8² -(3×3 / 2)-> 4², as CornerdetNet's first layer: the full-resolution work
+        # in one cheap pass (small-channel 3×3 convolutions at full resolution run at a few GFLOP/s on a CPU)
+        self.features = nn.Sequential(*conv(1, c1, 4, 4, 0), *conv(c1, c2, 3, 1, 1), *conv(c2, c3, 3, 2, 1))
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(c3 * 16, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        m = x.mean(dim=(2, 3), keepdim=True)
+        s = x.std(dim=(2, 3), keepdim=True)
+        return self.head(self.features((x - m) / (s + 0.02)))[:, 0]
+
+
+def patches(image: np.ndarray, xy: np.ndarray, size: int = PATCH) -> np.ndarray:
+    """(N, size, size) float32 patches of a grey image (uint8 or float in [0, 1]) centred on the rounded points."""
+    img = image.astype(np.float32) / 255.0 if image.dtype == np.uint8 else image.astype(np.float32)
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    half = size // 2
+    pad = half + 2
+    big = cv2.copyMakeBorder(img, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
+    out = np.empty((len(xy), size, size), np.float32)
+    h, w = img.shape
+    for k, (x, y) in enumerate(xy):
+        cx = min(max(int(math.floor(x + 0.5)), -2), w + 1) + pad
+        cy = min(max(int(math.floor(y + 0.5)), -2), h + 1) + pad
+        out[k] = big[cy - half : cy - half + size, cx - half : cx - half + size]
+    return out
+
+
+def logits(model, image: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """The verifier's logit for each detection (N,), float32 as the network gives it (one batch, as the plugin)."""
+    if len(xy) == 0:
+        return np.zeros(0, np.float32)
+    with torch.no_grad():
+        return model(torch.from_numpy(patches(image, xy)[:, None])).numpy()
+
+
+def keep(model, image: np.ndarray, xy: np.ndarray, threshold: float) -> np.ndarray:
+    """Detections the verifier keeps: sigmoid(logit) >= threshold, compared as the plugin does (logit >= logit(t))."""
+    return logits(model, image, xy).astype(np.float64) >= math.log(threshold / (1 - threshold))
+
+
+# ----------------------------------------------------------------------------- files
+
+
+class LoadedVerifier:
+    def __init__(self, module, meta: dict, sha256: str):
+        self.module, self.meta, self.sha256 = module, meta, sha256
+
+    def __call__(self, x):
+        return self.module(x)
+
+
+def signature() -> dict:
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "patch": PATCH,
+        "input": "x float32 [N, 1, 32, 32] grey in [0, 1], centred on (floor(x + 0.5), floor(y + 0.5))",
+        "outputs": ["logits float32 [N]"],
+    }
+
+
+def export(model: CornerVerifyNet, path, extra: dict | None = None) -> str:
+    model = model.eval()
+    ts = torch.jit.freeze(torch.jit.script(model))
+    meta = dict(signature(), channels=list(model.channels), **(extra or {}))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.jit.save(ts, str(tmp), _extra_files={"suitcap.json": json.dumps(meta)})
+    tmp.replace(path)
+    return sha256_file(path)
+
+
+def load(path, sha256: str | None = None) -> LoadedVerifier:
+    """Load a TorchScript CornerVerifyNet, checking the pinned SHA-256 and the signature; raises ModelError."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"{path}: verifier file not found")
+    if sha256 and sha256_file(path) != sha256.lower():
+        raise ModelError(f"{path}: SHA-256 {sha256_file(path)} does not match the pinned {sha256}")
+    files = {"suitcap.json": ""}
+    try:
+        m = torch.jit.load(str(path), map_location="cpu", _extra_files=files)
+    except Exception as e:  # torch raises RuntimeError / ValueError variants for corrupt archives
+        raise ModelError(f"{path}: not a TorchScript model ({str(e).splitlines()[0]})") from e
+    try:
+        meta = json.loads(files["suitcap.json"])
+    except json.JSONDecodeError as e:
+        raise ModelError(f"{path}: no suitcap.json signature in the model file") from e
+    if meta.get("format") != FORMAT or meta.get("version") != VERSION or meta.get("patch") != PATCH:
+        raise ModelError(f"{path}: signature {meta}, expected {FORMAT} v{VERSION}, patch {PATCH}")
+    with torch.no_grad():
+        out = m(torch.zeros(2, 1, PATCH, PATCH))
+    if not (isinstance(out, torch.Tensor) and tuple(out.shape) == (2,)):
+        raise ModelError(f"{path}: output must be logits [N]")
+    return LoadedVerifier(m, meta, sha256_file(path))
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def collect(data: Path, out: Path, detector_path: Path, progress=True) -> dict:
+    """Labelled patches of the shipped detector's detections on every capture of a data folder, one npz per split."""
+    from suitcap.eval import MATCH_PX, _near_any, match_points, parse_truth_image
+
+    from . import cornerdet as cd
+    from . import data as dd
+
+    det_model = cd.load(detector_path)
+    by_split: dict[str, list] = {}
+    for cap in dd.find_captures([data]):
+        by_split.setdefault(dd.capture_split(cap), []).append(cap)
+    dd.check_splits(by_split)
+    out.mkdir(parents=True, exist_ok=True)
+    counts = {}
+    t0 = time.time()
+    for split, caps in sorted(by_split.items()):
+        pix, lab, src = [], [], []
+        for cap in caps:
+            for s in dd.load_capture(cap):
+                det = cd.detect(det_model, s.image)
+                t = parse_truth_image(s.truth, str(cap))
+                txy, state = t["txy"], t["state"]
+                vis, amb = np.nonzero(state == "visible")[0], np.nonzero(state == "ambiguous")[0]
+                di, _, _ = match_points(det[:, :2], txy[vis], MATCH_PX)
+                y = np.zeros(len(det), np.int8)
+                y[di] = 1
+                free = y == 0
+                y[free & _near_any(det[:, :2], t["ignore_xy"], MATCH_PX)] = 1
+                y[free & _near_any(det[:, :2], txy[amb], MATCH_PX)] = -1
+                keep = y >= 0
+                pix.append(np.clip(patches(s.image, det[keep, :2], STORE) * 255 + 0.5, 0, 255).astype(np.uint8))
+                lab.append(y[keep])
+                src += [cap.name] * int(keep.sum())
+            if progress:
+                print(f"[verifier collect] {split} {cap.name}: {sum(map(len, lab))} detections ({time.time() - t0:.0f} s)",
+                      file=sys.stderr, flush=True)  # fmt: skip
+        p, y = np.concatenate(pix), np.concatenate(lab)
+        tmp = out / f"verify-{split}.tmp.npz"
+        np.savez_compressed(tmp, pixels=p, label=y, source=np.array(src), detector_sha256=sha256_file(detector_path))
+        tmp.replace(out / f"verify-{split}.npz")
+        counts[split] = {"detections": int(len(y)), "positive": int(y.sum()), "negative": int((y == 0).sum())}
+    return counts
+
+
+def _load_split(samples: Path, split: str):
+    z = np.load(Path(samples) / f"verify-{split}.npz")
+    return z["pixels"], z["label"].astype(np.float32)
+
+
+def batch(rng, pix: np.ndarray, idx: np.ndarray, augment: bool) -> torch.Tensor:
+    """Patches (N, 1, 32, 32); augmented: ±1 px shift, the 8 rotations / flips (an X-junction has no upright),
+    gamma, contrast, brightness, blur, noise."""
+    off = (STORE - PATCH) // 2
+    x = np.empty((len(idx), 1, PATCH, PATCH), np.float32)
+    for n, i in enumerate(idx):
+        dx, dy = rng.integers(-1, 2, 2) if augment else (0, 0)
+        p = pix[i, off + dy : off + dy + PATCH, off + dx : off + dx + PATCH].astype(np.float32) / 255.0
+        if augment:
+            p = np.rot90(p, int(rng.integers(4)))
+            if rng.random() < 0.5:
+                p = p[:, ::-1]
+            p = np.ascontiguousarray(p)
+            if rng.random() < 0.3:
+                p = cv2.GaussianBlur(p, (0, 0), rng.uniform(0.3, 1.0))
+            p = np.clip(p, 0, 1) ** math.exp(rng.uniform(-0.4, 0.4))
+            p = (p - 0.5) * math.exp(rng.uniform(-0.5, 0.3)) + 0.5 + rng.uniform(-0.15, 0.15)
+            p = p + rng.normal(0, rng.uniform(0, 0.02), p.shape)
+        x[n, 0] = p
+    return torch.from_numpy(x)
+
+
+def evaluate(model, pix: np.ndarray, y: np.ndarray, threshold: float) -> dict:
+    model.eval()
+    s = []
+    with torch.no_grad():
+        for a in range(0, len(y), 2048):
+            s.append(torch.sigmoid(model(batch(None, pix, np.arange(a, min(a + 2048, len(y))), False))).numpy())
+    s = np.concatenate(s)
+    pos = y > 0
+    keep = s >= threshold
+    return {
+        "positives": int(pos.sum()),
+        "negatives": int((~pos).sum()),
+        "positives_kept": float(keep[pos].mean()),
+        "negatives_removed": float(1 - keep[~pos].mean()),
+        "_scores": s,
+    }
+
+
+def train(samples: Path, out: Path, work: Path, steps: int, seed: int, batch_size: int, lr: float, threads: int,
+          progress=True) -> dict:  # fmt: skip
+    torch.manual_seed(seed)
+    torch.set_num_threads(threads)
+    rng = np.random.default_rng(seed)
+    tr_p, tr_y = _load_split(samples, "train")
+    va_p, va_y = _load_split(samples, "val")
+    model = CornerVerifyNet()
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
+    bce = nn.BCEWithLogitsLoss()
+    work.mkdir(parents=True, exist_ok=True)
+    losses = []
+    t0 = time.time()
+    for step in range(steps):
+        model.train()
+        idx = rng.integers(0, len(tr_y), batch_size)
+        loss = bce(model(batch(rng, tr_p, idx, True)), torch.from_numpy(tr_y[idx]))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        if progress and ((step + 1) % 100 == 0 or step + 1 == steps):
+            rate = (step + 1) / max(time.time() - t0, 1e-9)
+            print(f"[verifier train] step {step + 1}/{steps} loss {np.mean(losses[-100:]):.4f} {rate:.1f} it/s "
+                  f"ETA {(steps - step - 1) / rate:.0f} s", file=sys.stderr, flush=True)  # fmt: skip
+        if (step + 1) % 1000 == 0:
+            torch.save({"model": model.state_dict(), "step": step + 1}, work / "verifier-last.pt")
+    seconds = time.time() - t0
+    model.eval()
+    va = evaluate(model, va_p, va_y, 0.0)
+    threshold = float(np.quantile(va.pop("_scores")[va_y > 0], 1 - KEEP_POSITIVES, method="lower"))
+    metrics = {}
+    for split in ("val", "test"):
+        if (Path(samples) / f"verify-{split}.npz").is_file():
+            p, y = _load_split(samples, split)
+            m = evaluate(model, p, y, threshold)
+            m.pop("_scores")
+            metrics[split] = m
+    sha = export(model, out / "cornerverify.pt", {"threshold": threshold})
+    info = {
+        "format": "suitcap.model",
+        "version": 1,
+        "network": "CornerVerifyNet",
+        "file": "cornerverify.pt",
+        "sha256": sha,
+        "parameters": int(sum(p.numel() for p in model.parameters())),
+        "signature": signature(),
+        "threshold": threshold,
+        "threshold_rule": f"keeps {KEEP_POSITIVES:.1%} of the validation positives",
+        "steps": steps,
+        "batch": batch_size,
+        "lr": lr,
+        "seed": seed,
+        "threads": threads,
+        "seconds": round(seconds, 1),
+        "loss_first": float(np.mean(losses[:50])),
+        "loss_last": float(np.mean(losses[-50:])),
+        "data": {"samples": str(samples), "train": {"detections": int(len(tr_y)), "positive": int(tr_y.sum())}},
+        "metrics": metrics,
+        "command": "python -m suitcap.cnn.verifier " + " ".join(sys.argv[1:]),
+    }
+    tmp = out / "cornerverify.json.tmp"
+    tmp.write_text(json.dumps(info, indent=1))
+    tmp.replace(out / "cornerverify.json")
+    tmp = out / "MODEL_CARD-cornerverify.md.tmp"
+    tmp.write_text(model_card(info))
+    tmp.replace(out / "MODEL_CARD-cornerverify.md")
+    return info
+
+
+def model_card(info: dict) -> str:
+    rows = "\n".join(
+        f"| {k} | {m['positives']} | {m['negatives']} | {m['positives_kept']:.4f} | {m['negatives_removed']:.3f} |"
+        for k, m in info["metrics"].items()
+    )
+    return f"""# CornerVerifyNet (suitcap `cnn` corner detector, `verify_threshold`)
+
+Signature: `float32 [N, 1, 32, 32]` grey patches in [0, 1] centred on (floor(x + 0.5), floor(y + 0.5)) of each
+CornerdetNet detection -> `float32 [N]` logits (suitcap.cnn.verifier; docs/cnn.md "Verifier").
+
+- file `{info['file']}`, SHA-256 `{info['sha256']}`, {info['parameters']} parameters
+- command: `{info['command']}`
+- seed {info['seed']}, {info['steps']} steps of {info['batch']}, AdamW one-cycle lr {info['lr']}, {info['threads']} CPU
+  thread(s), {info['seconds']:.0f} s; loss {info['loss_first']:.4f} -> {info['loss_last']:.4f}
+- data: the shipped CornerdetNet's detections on the `suitcap.cnn.data` captures ({info['data']['train']['detections']}
+  training detections, {info['data']['train']['positive']} positive); validation val-*, test test-* (new actors, the
+  motion `yoga` and the glyph styles `heldout`, as for CornerdetNet)
+- threshold {info['threshold']:.4f}: {info['threshold_rule']}
+
+Detections kept at the threshold (positives: matched to a visible corner or an `ignore_xy` junction):
+
+| split | positives | negatives | positives kept | negatives removed |
+|---|---|---|---|---|
+{rows}
+"""
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m suitcap.cnn.verifier", description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    c = sub.add_parser("collect", help="labelled detection patches from suitcap.cnn.data captures")
+    c.add_argument("--data", type=Path, required=True)
+    c.add_argument("--out", type=Path, required=True)
+    c.add_argument("--detector", type=Path, default=Path("models/cornerdet/cornerdet.pt"), help="CornerdetNet file")
+    c.add_argument("--threads", type=int, default=2)
+    t = sub.add_parser("train", help="train, choose the threshold on val, export cornerverify.pt + cornerverify.json")
+    t.add_argument("--samples", type=Path, required=True)
+    t.add_argument("--out", type=Path, required=True)
+    t.add_argument("--work", type=Path, default=Path("build/cnn/verifier"))
+    t.add_argument("--steps", type=int, default=3000)
+    t.add_argument("--batch", type=int, default=256)
+    t.add_argument("--lr", type=float, default=3e-3)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args(argv)
+    try:
+        if a.cmd == "collect":
+            torch.set_num_threads(a.threads)
+            print(json.dumps(collect(a.data, a.out, a.detector)))
+        else:
+            info = train(a.samples, a.out, a.work, a.steps, a.seed, a.batch, a.lr, a.threads)
+            print(json.dumps({k: info[k] for k in ("sha256", "threshold", "metrics", "seconds")}))
+    except (ModelError, FileNotFoundError, ValueError) as e:
+        print(f"suitcap.cnn.verifier: error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
