@@ -10,7 +10,7 @@
 //      cell never reach the network;
 //   2. cells with sigmoid(logit) > threshold;
 //   3. clustering: of two corners closer than cluster_px the lower logit goes;
-//   4. refinement: 9 re-crops perturbed around each corner, the positions of
+//   4. refinement: 8 re-crops perturbed around each corner, the positions of
 //      those with a positive logit averaged, then clustering once more;
 //   5. corners closer than border_px to the image border are dropped;
 //   6. optional verifier (verify_threshold > 0): CornerVerifyNet reads a 32x32
@@ -332,19 +332,20 @@ class CnnCornerDetector : public CornerDetector {
   // padded by margin + extra on the top and left.
   template <class D>
   void Refine(const torch::Tensor& all, int extra, int h, int w, std::vector<D>* dets) {
-    static const int kShift[3] = {2, 4, 6};
+    // As suitcap.cnn.cornerdet.REFINE_SHIFTS: 8 positions (a, b), each of a, b
+    // in {2, 3, 4, 5} twice (docs/cnn.md "Post-processing").
+    static const int kShift[8][2] = {{2, 2}, {3, 4}, {4, 5}, {5, 3}, {2, 4}, {3, 2}, {4, 3}, {5, 5}};
+    constexpr int kCrops = 8;
     std::vector<torch::Tensor> crops;
     std::vector<std::pair<double, double>> origin;
     for (const D& d : *dets) {
       const int rx = static_cast<int>(std::nearbyint(d.x)), ry = static_cast<int>(std::nearbyint(d.y));
-      for (int b : kShift) {
-        for (int a : kShift) {
-          const int x0 = std::clamp(rx - kMargin - a, -kMargin - extra, w + extra - kWindow);
-          const int y0 = std::clamp(ry - kMargin - b, -kMargin - extra, h + extra - kWindow);
-          const int64_t py = y0 + kMargin + extra, px = x0 + kMargin + extra;
-          crops.push_back(all[0].slice(1, py, py + kWindow).slice(2, px, px + kWindow));
-          origin.emplace_back(x0 + kMargin - 0.5, y0 + kMargin - 0.5);
-        }
+      for (const auto& [a, b] : kShift) {
+        const int x0 = std::clamp(rx - kMargin - a, -kMargin - extra, w + extra - kWindow);
+        const int y0 = std::clamp(ry - kMargin - b, -kMargin - extra, h + extra - kWindow);
+        const int64_t py = y0 + kMargin + extra, px = x0 + kMargin + extra;
+        crops.push_back(all[0].slice(1, py, py + kWindow).slice(2, px, px + kWindow));
+        origin.emplace_back(x0 + kMargin - 0.5, y0 + kMargin - 0.5);
       }
     }
     auto [lg, of] = Run(torch::stack(crops));
@@ -353,8 +354,8 @@ class CnnCornerDetector : public CornerDetector {
     for (size_t k = 0; k < dets->size(); ++k) {
       double sx = 0, sy = 0;
       int n = 0;
-      for (int m = 0; m < 9; ++m) {
-        const size_t c = k * 9 + m;
+      for (int m = 0; m < kCrops; ++m) {
+        const size_t c = k * kCrops + m;
         if (!(L[c][0][0][0] > 0)) continue;
         sx += static_cast<float>(O[c][0][0][0] * kCell) + origin[c].first;
         sy += static_cast<float>(O[c][1][0][0] * kCell) + origin[c].second;

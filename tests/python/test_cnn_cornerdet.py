@@ -215,7 +215,7 @@ def test_shipped_verifier_on_heldout_studio_scene(heldout_capture):
     off = score(model, samples)
     on = score(model, samples, cd.DetectOptions(verify_threshold=vmeta["threshold"]), ver)
     print(f"recall {off['recall']:.4f} -> {on['recall']:.4f}, precision {off['precision']:.4f} -> {on['precision']:.4f}")
-    # Measured (seed 4242, 766 visible corners): recall 0.9830 -> 0.9830, precision 0.7397 -> 0.8451. Bounds a little
+    # Measured (seed 4242, 766 visible corners): recall 0.9830 -> 0.9830, precision 0.7500 -> 0.8606. Bounds a little
     # looser: another torch build may move single detections (one corner is 0.13 % of recall here).
     assert on["recall"] >= off["recall"] - 0.003, (off, on)
     assert on["precision"] >= off["precision"] + 0.08, (off, on)

@@ -28,7 +28,7 @@ Post-processing (``detect``), mirrored by the C++ plugin ``cnn`` (plugins/cnn_co
    live but ~60 % of the 16×16-cell tiles, and the tiling costs what it saves);
 2. threshold: cells with sigmoid(logit) > ``threshold``;
 3. clustering (A.1): of two detections closer than ``cluster_px`` (3 px) the lower logit goes;
-4. refinement (A.1): re-crops perturbed around each corner (the corner at 9 fixed positions
+4. refinement (A.1): re-crops perturbed around each corner (the corner at 8 fixed positions
    in the cell), the positions predicted by those with a positive logit averaged; then the
    clustering once more (two detections of one corner can converge on it);
 5. corners closer than ``border_px`` to the image border are dropped (the window there is
@@ -56,10 +56,14 @@ from .data import CELL, MARGIN, WINDOW
 LAMBDA_C = 200.0  # paper A.1: weight of the localisation loss
 MODEL_FORMAT = "suitcap.cornerdet"
 MODEL_VERSION = 1
-# Refinement re-crops: the rounded corner sits at (2 + a, 2 + b) px inside the 8×8 cell.
+# Refinement re-crops: the rounded corner sits at (a, b) px inside the 8×8 cell: 8 positions, each of a, b in
+# {2, 3, 4, 5} twice (a Latin design: both parities in x and y, so the network's position-dependent bias averages
+# out). Against the 9 crops at {2, 4, 6}² (one parity) the held-out test's mean error went 0.151 → 0.133 px and
+# validation's 0.201 → 0.188 at the same cost; 16 crops at {1, 3, 4, 6}² give 0.123 / 0.181 at ~2× the refinement
+# time (docs/cnn.md "Refinement crops").
+REFINE_SHIFTS = [(2, 2), (3, 4), (4, 5), (5, 3), (2, 4), (3, 2), (4, 3), (5, 5)]
 # Pre-filter threshold that costs no recall: the least grey range of a training positive's window is 0.51.
 PREFILTER_CONTRAST = 0.08
-REFINE_SHIFTS = [(a, b) for b in (2, 4, 6) for a in (2, 4, 6)]
 
 
 class CornerdetNet(nn.Module):
