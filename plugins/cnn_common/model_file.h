@@ -6,8 +6,13 @@
 
 #include <dlfcn.h>
 #include <openssl/evp.h>
+#include <torch/script.h>
 
+#include <algorithm>
 #include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
 #include <string>
 
 #include "util/error.h"
@@ -36,6 +41,40 @@ inline std::filesystem::path ShippedModelDir() {
   Dl_info info;
   if (dladdr(reinterpret_cast<void*>(&ShippedModelDir), &info) == 0 || info.dli_fname == nullptr) return {};
   return std::filesystem::path(info.dli_fname).parent_path().parent_path() / "models";
+}
+
+// Reads a model file, checks its pinned SHA-256 (when `sha256` is set) and
+// loads it as TorchScript in eval mode with its suitcap.json signature
+// (parsed into `meta`); every error starts with `where`.
+inline torch::jit::Module LoadPinned(const std::filesystem::path& path, const std::string& sha256,
+                                     const std::string& where, nlohmann::json* meta) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw Error(where + ": file not found");
+  std::stringstream ss;
+  ss << f.rdbuf();
+  const std::string bytes = ss.str();
+  if (!sha256.empty()) {
+    std::string want = sha256;
+    std::transform(want.begin(), want.end(), want.begin(), ::tolower);
+    const std::string got = Sha256Hex(bytes);
+    if (got != want) throw Error(where + ": SHA-256 " + got + " does not match the pinned " + want);
+  }
+  torch::jit::ExtraFilesMap extra{{"suitcap.json", ""}};
+  torch::jit::Module module;
+  try {
+    std::istringstream in(bytes);
+    module = torch::jit::load(in, torch::kCPU, extra);
+  } catch (const std::exception& e) {
+    std::string msg = e.what();
+    throw Error(where + ": not a TorchScript model (" + msg.substr(0, msg.find('\n')) + ")");
+  }
+  module.eval();
+  try {
+    *meta = nlohmann::json::parse(extra["suitcap.json"]);
+  } catch (const std::exception&) {
+    throw Error(where + ": no suitcap.json signature in the model file");
+  }
+  return module;
 }
 
 }  // namespace suitcap::cnn_plugin

@@ -44,47 +44,14 @@ constexpr int kMargin = 6;   // paper A.1: 6 px margin per side
 constexpr int kWindow = 20;  // 8 + 2 * 6: the network's input crop
 constexpr float kSkippedLogit = -30.0f;
 
-using cnn_plugin::Sha256Hex;
+using cnn_plugin::LoadPinned;
 
-constexpr int kPatch = 32;   // CornerVerifyNet input (suitcap.cnn.verifier.PATCH)
+constexpr int kPatch = 32;  // CornerVerifyNet input (suitcap.cnn.verifier.PATCH)
 
 // The shipped models: <this library's directory>/../models/<name>.
 std::filesystem::path DefaultModel(const char* name) {
   const std::filesystem::path dir = cnn_plugin::ShippedModelDir();
   return dir.empty() ? dir : dir / name;
-}
-
-// Reads a model file, checks its pinned SHA-256 and loads it with its
-// suitcap.json signature; errors name `where`.
-torch::jit::Module LoadPinned(const std::filesystem::path& path, const std::string& sha256, const std::string& where,
-                              nlohmann::json* meta) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) throw Error(where + ": file not found");
-  std::stringstream ss;
-  ss << f.rdbuf();
-  const std::string bytes = ss.str();
-  if (!sha256.empty()) {
-    std::string want = sha256;
-    std::transform(want.begin(), want.end(), want.begin(), ::tolower);
-    const std::string got = Sha256Hex(bytes);
-    if (got != want) throw Error(where + ": SHA-256 " + got + " does not match the pinned " + want);
-  }
-  torch::jit::ExtraFilesMap extra{{"suitcap.json", ""}};
-  torch::jit::Module module;
-  try {
-    std::istringstream in(bytes);
-    module = torch::jit::load(in, torch::kCPU, extra);
-  } catch (const std::exception& e) {
-    std::string msg = e.what();
-    throw Error(where + ": not a TorchScript model (" + msg.substr(0, msg.find('\n')) + ")");
-  }
-  module.eval();
-  try {
-    *meta = nlohmann::json::parse(extra["suitcap.json"]);
-  } catch (const std::exception&) {
-    throw Error(where + ": no suitcap.json signature in the model file");
-  }
-  return module;
 }
 
 class CnnCornerDetector : public CornerDetector {
@@ -135,7 +102,8 @@ class CnnCornerDetector : public CornerDetector {
       if (tile_cells < 1 || tile_cells > 512) return fail("'tile_cells': must be in [1, 512]");
       if (!(border_px >= 0)) return fail("'border_px': must be >= 0");
       if (threads < 0) return fail("'threads': must be >= 0");
-      if (!(verify_threshold >= 0 && verify_threshold < 1)) return fail("'verify_threshold': must be in [0, 1)");
+      if (!(verify_threshold >= 0 && verify_threshold < 1))
+        return fail("'verify_threshold': must be in [0, 1)");
       if (!(verify_below > 0 && verify_below <= 1)) return fail("'verify_below': must be in (0, 1]");
       for (const auto& [name, hash] : {std::pair<const char*, const std::string*>{"sha256", &sha256},
                                        {"verifier_sha256", &verifier_sha256}}) {
@@ -165,9 +133,9 @@ class CnnCornerDetector : public CornerDetector {
              "CornerVerifyNet: keep a corner iff sigmoid(logit) >= this (0: no verifier)")
         .Add("verifier_model", &Options::verifier_model,
              "TorchScript CornerVerifyNet file (\"\": the shipped verifier)")
-        .Add("verifier_sha256", &Options::verifier_sha256, "expected SHA-256 of the verifier file (\"\": unchecked)")
-        .Add("verify_below", &Options::verify_below,
-             "only corners scored below this are verified (1: all)");
+        .Add("verifier_sha256", &Options::verifier_sha256,
+             "expected SHA-256 of the verifier file (\"\": unchecked)")
+        .Add("verify_below", &Options::verify_below, "only corners scored below this are verified (1: all)");
     return b;
   }
 
@@ -187,8 +155,8 @@ class CnnCornerDetector : public CornerDetector {
       throw Error(where + ": outputs must be (logits [N,1,h,w], offsets [N,2,h,w])");
     }
     if (o_.verify_threshold > 0) {
-      const std::filesystem::path vp =
-          o_.verifier_model.empty() ? DefaultModel("cornerverify.pt") : std::filesystem::path(o_.verifier_model);
+      const std::filesystem::path vp = o_.verifier_model.empty() ? DefaultModel("cornerverify.pt")
+                                                                 : std::filesystem::path(o_.verifier_model);
       const std::string vwhere = "verifier_model '" + vp.string() + "'";
       nlohmann::json vmeta;
       verifier_ = LoadPinned(vp, o_.verifier_sha256, vwhere, &vmeta);
@@ -372,7 +340,8 @@ class CnnCornerDetector : public CornerDetector {
   // suitcap.cnn.verifier.patches: centred on (floor(x + 0.5), floor(y + 0.5)),
   // the centre clamped to [-2, size + 1], edge-replicated (`all` is the image
   // padded by margin + extra >= 18 px on every side).
-  std::vector<Corner> Verify(const torch::Tensor& all, int extra, int h, int w, const std::vector<Corner>& in) {
+  std::vector<Corner> Verify(const torch::Tensor& all, int extra, int h, int w,
+                             const std::vector<Corner>& in) {
     const int pad = kMargin + extra;
     std::vector<torch::Tensor> crops;
     std::vector<size_t> which;  // the corners verified
@@ -382,7 +351,8 @@ class CnnCornerDetector : public CornerDetector {
       which.push_back(k);
       const int cx = std::clamp(static_cast<int>(std::floor(c.x + 0.5)), -2, w + 1) + pad;
       const int cy = std::clamp(static_cast<int>(std::floor(c.y + 0.5)), -2, h + 1) + pad;
-      crops.push_back(all[0].slice(1, cy - kPatch / 2, cy + kPatch / 2).slice(2, cx - kPatch / 2, cx + kPatch / 2));
+      crops.push_back(
+          all[0].slice(1, cy - kPatch / 2, cy + kPatch / 2).slice(2, cx - kPatch / 2, cx + kPatch / 2));
     }
     if (crops.empty()) return in;
     const torch::Tensor logits = verifier_->forward({torch::stack(crops)}).toTensor().contiguous();

@@ -63,8 +63,6 @@
 namespace suitcap {
 namespace {
 
-using cnn_plugin::Sha256Hex;
-
 bool IsSha256(const std::string& s) {
   return s.size() == 64 && s.find_first_not_of("0123456789abcdefABCDEF") == std::string::npos;
 }
@@ -83,31 +81,7 @@ LoadedModel LoadModel(const std::string& option, const std::filesystem::path& pa
                       const std::string& format, int inner, int margin) {
   LoadedModel m;
   m.where = option + " '" + path.string() + "'";
-  std::ifstream f(path, std::ios::binary);
-  if (!f) throw Error(m.where + ": file not found");
-  std::stringstream ss;
-  ss << f.rdbuf();
-  const std::string bytes = ss.str();
-  if (!sha256.empty()) {
-    std::string want = sha256;
-    std::transform(want.begin(), want.end(), want.begin(), ::tolower);
-    const std::string got = Sha256Hex(bytes);
-    if (got != want) throw Error(m.where + ": SHA-256 " + got + " does not match the pinned " + want);
-  }
-  torch::jit::ExtraFilesMap extra{{"suitcap.json", ""}};
-  try {
-    std::istringstream in(bytes);
-    m.module = torch::jit::load(in, torch::kCPU, extra);
-  } catch (const std::exception& e) {
-    std::string msg = e.what();
-    throw Error(m.where + ": not a TorchScript model (" + msg.substr(0, msg.find('\n')) + ")");
-  }
-  m.module.eval();
-  try {
-    m.meta = nlohmann::json::parse(extra["suitcap.json"]);
-  } catch (const std::exception&) {
-    throw Error(m.where + ": no suitcap.json signature in the model file");
-  }
+  m.module = cnn_plugin::LoadPinned(path, sha256, m.where, &m.meta);
   if (!m.meta.is_object()) throw Error(m.where + ": suitcap.json is not a JSON object");
   auto field = [&](const char* name) {
     if (!m.meta.contains(name)) throw Error(m.where + ": suitcap.json field '" + name + "' is missing");

@@ -198,8 +198,8 @@ def test_cpp_plugin_verifier_errors(tmp_path):
     with pytest.raises(Exception, match="verifier_model '.*nope.pt': file not found"):
         core.Pipeline(cfg, [f"corner_detector.verifier_model={missing}", "corner_detector.verifier_sha256="], pdirs)
     with pytest.raises(Exception, match="does not match the pinned"):
-        core.Pipeline(cfg, [f"corner_detector.verifier_model={VERIFIER}", "corner_detector.verifier_sha256=" + "0" * 64],
-                      pdirs)  # fmt: skip
+        pinned = [f"corner_detector.verifier_model={VERIFIER}", "corner_detector.verifier_sha256=" + "0" * 64]
+        core.Pipeline(cfg, pinned, pdirs)
     with pytest.raises(Exception, match="expected suitcap.cornerverify"):  # a CornerdetNet given as the verifier
         core.Pipeline(cfg, [f"corner_detector.verifier_model={SHIPPED}", "corner_detector.verifier_sha256="], pdirs)
 
@@ -214,7 +214,9 @@ def test_shipped_verifier_on_heldout_studio_scene(heldout_capture):
     samples = data.load_capture(heldout_capture)
     off = score(model, samples)
     on = score(model, samples, cd.DetectOptions(verify_threshold=vmeta["threshold"]), ver)
-    print(f"recall {off['recall']:.4f} -> {on['recall']:.4f}, precision {off['precision']:.4f} -> {on['precision']:.4f}")
+    print(
+        f"recall {off['recall']:.4f} -> {on['recall']:.4f}, precision {off['precision']:.4f} -> {on['precision']:.4f}"
+    )
     # Measured (seed 4242, 766 visible corners): recall 0.9830 -> 0.9830, precision 0.7500 -> 0.8606. Bounds a little
     # looser: another torch build may move single detections (one corner is 0.13 % of recall here).
     assert on["recall"] >= off["recall"] - 0.003, (off, on)

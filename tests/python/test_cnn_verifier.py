@@ -23,8 +23,9 @@ def test_patches_are_centred_on_the_rounded_point_and_edge_replicated():
     # far outside: the centre is clamped to 2 px beyond the border
     np.testing.assert_array_equal(p[2], big[41 - 16 + 20 : 41 + 16 + 20, -2 - 16 + 20 : -2 + 16 + 20])
     u8 = (img * 255).astype(np.uint8)
-    np.testing.assert_allclose(vf.patches(u8, [[20.4, 10.6]])[0], np.pad(u8, 20, mode="edge")[15:47, 24:56] / 255.0,
-                               atol=1e-7)  # fmt: skip
+    np.testing.assert_allclose(
+        vf.patches(u8, [[20.4, 10.6]])[0], np.pad(u8, 20, mode="edge")[15:47, 24:56] / 255.0, atol=1e-7
+    )
 
 
 def test_export_round_trip_and_bad_files(tmp_path):
@@ -48,8 +49,11 @@ def test_export_round_trip_and_bad_files(tmp_path):
     with pytest.raises(cd.ModelError, match="signature"):
         vf.load(plain)
     wrong = tmp_path / "wrong.pt"  # the signature of a verifier, the outputs of something else
-    torch.jit.save(torch.jit.script(torch.nn.Conv2d(1, 1, 3)), str(wrong),
-                   _extra_files={"suitcap.json": json.dumps(vf.signature())})  # fmt: skip
+    torch.jit.save(
+        torch.jit.script(torch.nn.Conv2d(1, 1, 3)),
+        str(wrong),
+        _extra_files={"suitcap.json": json.dumps(vf.signature())},
+    )
     with pytest.raises(cd.ModelError, match="output"):
         vf.load(wrong)
     other = tmp_path / "cornerdet.pt"  # a CornerdetNet is not a verifier
@@ -91,10 +95,23 @@ def test_training_lowers_the_loss_on_tiny_data(tmp_path):
     for split, n in (("train", 300), ("val", 100), ("test", 100)):
         kinds = rng.choice(["x", "edge", "stroke"], n, p=[0.5, 0.25, 0.25])
         pix = np.stack([_junction(rng, k) for k in kinds])
-        np.savez(tmp_path / f"verify-{split}.npz", pixels=pix, label=(kinds == "x").astype(np.int8),
-                 source=np.array(["synthetic"] * n))  # fmt: skip
-    info = vf.train(tmp_path, tmp_path / "out", tmp_path / "work", steps=80, seed=0, batch_size=32, lr=3e-3,
-                    threads=1, progress=False)  # fmt: skip
+        np.savez(
+            tmp_path / f"verify-{split}.npz",
+            pixels=pix,
+            label=(kinds == "x").astype(np.int8),
+            source=np.array(["synthetic"] * n),
+        )
+    info = vf.train(
+        tmp_path,
+        tmp_path / "out",
+        tmp_path / "work",
+        steps=80,
+        seed=0,
+        batch_size=32,
+        lr=3e-3,
+        threads=1,
+        progress=False,
+    )
     print(f"loss {info['loss_first']:.3f} -> {info['loss_last']:.3f}; test {info['metrics']['test']}")
     assert info["loss_last"] < 0.5 * info["loss_first"]
     assert info["metrics"]["val"]["positives_kept"] >= 0.99  # the threshold's rule on val

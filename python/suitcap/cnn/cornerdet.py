@@ -287,11 +287,12 @@ def export(model: CornerdetNet, path, extra: dict | None = None) -> str:
     return sha256_file(path)
 
 
-def load(path, sha256: str | None = None):
-    """Load a TorchScript CornerdetNet, checking the pinned SHA-256 and the signature; raises ModelError."""
+def load_pinned(path, sha256: str | None = None, what: str = "model") -> tuple:
+    """(TorchScript module, its suitcap.json signature) of a model file, its SHA-256 checked when pinned; raises
+    ModelError naming the file (``what``: "model", "verifier" ... in the not-found message)."""
     path = Path(path)
     if not path.is_file():
-        raise ModelError(f"{path}: model file not found")
+        raise ModelError(f"{path}: {what} file not found")
     if sha256 and sha256_file(path) != sha256.lower():
         raise ModelError(f"{path}: SHA-256 {sha256_file(path)} does not match the pinned {sha256}")
     files = {"suitcap.json": ""}
@@ -303,6 +304,13 @@ def load(path, sha256: str | None = None):
         meta = json.loads(files["suitcap.json"])
     except json.JSONDecodeError as e:
         raise ModelError(f"{path}: no suitcap.json signature in the model file") from e
+    return m, meta
+
+
+def load(path, sha256: str | None = None):
+    """Load a TorchScript CornerdetNet, checking the pinned SHA-256 and the signature; raises ModelError."""
+    path = Path(path)
+    m, meta = load_pinned(path, sha256)
     if meta.get("format") != MODEL_FORMAT or meta.get("version") != MODEL_VERSION:
         raise ModelError(f"{path}: format {meta.get('format')} v{meta.get('version')}, expected {MODEL_FORMAT} v1")
     with torch.no_grad():

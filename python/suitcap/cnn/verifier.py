@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .cornerdet import ModelError, sha256_file
+from .cornerdet import ModelError, load_pinned, sha256_file
 
 PATCH = 32
 HALF = PATCH // 2
@@ -138,19 +138,7 @@ def export(model: CornerVerifyNet, path, extra: dict | None = None) -> str:
 def load(path, sha256: str | None = None) -> LoadedVerifier:
     """Load a TorchScript CornerVerifyNet, checking the pinned SHA-256 and the signature; raises ModelError."""
     path = Path(path)
-    if not path.is_file():
-        raise ModelError(f"{path}: verifier file not found")
-    if sha256 and sha256_file(path) != sha256.lower():
-        raise ModelError(f"{path}: SHA-256 {sha256_file(path)} does not match the pinned {sha256}")
-    files = {"suitcap.json": ""}
-    try:
-        m = torch.jit.load(str(path), map_location="cpu", _extra_files=files)
-    except Exception as e:  # torch raises RuntimeError / ValueError variants for corrupt archives
-        raise ModelError(f"{path}: not a TorchScript model ({str(e).splitlines()[0]})") from e
-    try:
-        meta = json.loads(files["suitcap.json"])
-    except json.JSONDecodeError as e:
-        raise ModelError(f"{path}: no suitcap.json signature in the model file") from e
+    m, meta = load_pinned(path, sha256, "verifier")
     if meta.get("format") != FORMAT or meta.get("version") != VERSION or meta.get("patch") != PATCH:
         raise ModelError(f"{path}: signature {meta}, expected {FORMAT} v{VERSION}, patch {PATCH}")
     with torch.no_grad():
@@ -197,8 +185,10 @@ def collect(data: Path, out: Path, detector_path: Path, progress=True) -> dict:
                 lab.append(y[keep])
                 src += [cap.name] * int(keep.sum())
             if progress:
-                print(f"[verifier collect] {split} {cap.name}: {sum(map(len, lab))} detections ({time.time() - t0:.0f} s)",
-                      file=sys.stderr, flush=True)  # fmt: skip
+                n = sum(map(len, lab))
+                print(
+                    f"[verifier collect] {split} {cap.name}: {n} detections ({time.time() - t0:.0f} s)", file=sys.stderr
+                )
         p, y = np.concatenate(pix), np.concatenate(lab)
         tmp = out / f"verify-{split}.tmp.npz"
         np.savez_compressed(tmp, pixels=p, label=y, source=np.array(src), detector_sha256=sha256_file(detector_path))
@@ -252,8 +242,9 @@ def evaluate(model, pix: np.ndarray, y: np.ndarray, threshold: float) -> dict:
     }
 
 
-def train(samples: Path, out: Path, work: Path, steps: int, seed: int, batch_size: int, lr: float, threads: int,
-          progress=True) -> dict:  # fmt: skip
+def train(
+    samples: Path, out: Path, work: Path, steps: int, seed: int, batch_size: int, lr: float, threads: int, progress=True
+) -> dict:
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
     rng = np.random.default_rng(seed)
@@ -277,8 +268,12 @@ def train(samples: Path, out: Path, work: Path, steps: int, seed: int, batch_siz
         losses.append(float(loss.detach()))
         if progress and ((step + 1) % 100 == 0 or step + 1 == steps):
             rate = (step + 1) / max(time.time() - t0, 1e-9)
-            print(f"[verifier train] step {step + 1}/{steps} loss {np.mean(losses[-100:]):.4f} {rate:.1f} it/s "
-                  f"ETA {(steps - step - 1) / rate:.0f} s", file=sys.stderr, flush=True)  # fmt: skip
+            print(
+                f"[verifier train] step {step + 1}/{steps} loss {np.mean(losses[-100:]):.4f} {rate:.1f} it/s "
+                f"ETA {(steps - step - 1) / rate:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
         if (step + 1) % 1000 == 0:
             torch.save({"model": model.state_dict(), "step": step + 1}, work / "verifier-last.pt")
     seconds = time.time() - t0
@@ -334,14 +329,14 @@ def model_card(info: dict) -> str:
 Signature: `float32 [N, 1, 32, 32]` grey patches in [0, 1] centred on (floor(x + 0.5), floor(y + 0.5)) of each
 CornerdetNet detection -> `float32 [N]` logits (suitcap.cnn.verifier; docs/cnn.md "Verifier").
 
-- file `{info['file']}`, SHA-256 `{info['sha256']}`, {info['parameters']} parameters
-- command: `{info['command']}`
-- seed {info['seed']}, {info['steps']} steps of {info['batch']}, AdamW one-cycle lr {info['lr']}, {info['threads']} CPU
-  thread(s), {info['seconds']:.0f} s; loss {info['loss_first']:.4f} -> {info['loss_last']:.4f}
-- data: the shipped CornerdetNet's detections on the `suitcap.cnn.data` captures ({info['data']['train']['detections']}
-  training detections, {info['data']['train']['positive']} positive); validation val-*, test test-* (new actors, the
+- file `{info["file"]}`, SHA-256 `{info["sha256"]}`, {info["parameters"]} parameters
+- command: `{info["command"]}`
+- seed {info["seed"]}, {info["steps"]} steps of {info["batch"]}, AdamW one-cycle lr {info["lr"]}, {info["threads"]} CPU
+  thread(s), {info["seconds"]:.0f} s; loss {info["loss_first"]:.4f} -> {info["loss_last"]:.4f}
+- data: the shipped CornerdetNet's detections on the `suitcap.cnn.data` captures ({info["data"]["train"]["detections"]}
+  training detections, {info["data"]["train"]["positive"]} positive); validation val-*, test test-* (new actors, the
   motion `yoga` and the glyph styles `heldout`, as for CornerdetNet)
-- threshold {info['threshold']:.4f}: {info['threshold_rule']}
+- threshold {info["threshold"]:.4f}: {info["threshold_rule"]}
 
 Detections kept at the threshold (positives: matched to a visible corner or an `ignore_xy` junction):
 
