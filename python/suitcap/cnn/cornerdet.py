@@ -276,9 +276,14 @@ def signature() -> dict:
 
 def export(model: CornerdetNet, path, extra: dict | None = None) -> str:
     """Script, freeze and save the model with its signature as extra file 'suitcap.json'; returns the SHA-256."""
+    return export_pinned(model, path, dict(signature(), channels=list(model.channels), **(extra or {})))
+
+
+def export_pinned(model: nn.Module, path, meta: dict) -> str:
+    """Script and freeze ``model`` (eval mode) and save it atomically with ``meta`` as the extra file
+    'suitcap.json'; returns the file's SHA-256."""
     model = model.eval()
     ts = torch.jit.freeze(torch.jit.script(model))
-    meta = dict(signature(), channels=list(model.channels), **(extra or {}))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .cornerdet import ModelError, load_pinned, sha256_file
+from .cornerdet import ModelError, export_pinned, load_pinned, sha256_file
 
 PATCH = 32
 HALF = PATCH // 2
@@ -124,15 +124,8 @@ def signature() -> dict:
 
 
 def export(model: CornerVerifyNet, path, extra: dict | None = None) -> str:
-    model = model.eval()
-    ts = torch.jit.freeze(torch.jit.script(model))
-    meta = dict(signature(), channels=list(model.channels), **(extra or {}))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.jit.save(ts, str(tmp), _extra_files={"suitcap.json": json.dumps(meta)})
-    tmp.replace(path)
-    return sha256_file(path)
+    """Script, freeze and save the verifier with its signature; returns the SHA-256."""
+    return export_pinned(model, path, dict(signature(), channels=list(model.channels), **(extra or {})))
 
 
 def load(path, sha256: str | None = None) -> LoadedVerifier:
