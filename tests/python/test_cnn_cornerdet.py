@@ -141,12 +141,9 @@ def _cnn_plugin_dirs():
 VERIFIER = os.path.join(ROOT, "models", "cornerdet", "cornerverify.pt")
 
 
-@pytest.mark.parametrize("verify", [False, True])
-def test_cpp_plugin_matches_python(heldout_capture, verify):
-    """The libtorch plugin `cnn` and suitcap.cnn.cornerdet.detect agree to 1e-4 px on a studio image, without and
-    with the shipped verifier."""
+def _core_and_cnn_plugin_dirs():
+    """(suitcap's core module, the folders holding the built `cnn` plugin); skips when either is not built."""
     import suitcap
-    from suitcap.cnn import verifier as vf
 
     try:
         core = suitcap.core()
@@ -155,6 +152,17 @@ def test_cpp_plugin_matches_python(heldout_capture, verify):
     dirs = _cnn_plugin_dirs()
     if not dirs:
         pytest.skip("the cnn plugin is not built (it needs the torch wheel at build time)")
+    return core, dirs
+
+
+@pytest.mark.parametrize("verify", [False, True])
+def test_cpp_plugin_matches_python(heldout_capture, verify):
+    """The libtorch plugin `cnn` and suitcap.cnn.cornerdet.detect agree to 1e-4 px on a studio image, without and
+    with the shipped verifier."""
+    import suitcap
+    from suitcap.cnn import verifier as vf
+
+    core, dirs = _core_and_cnn_plugin_dirs()
     meta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "model.json")))
     vmeta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "cornerverify.json")))
     cfg = os.path.join(ROOT, "configs", "cnn.yaml")
@@ -183,13 +191,7 @@ def test_cpp_plugin_verifier_errors(tmp_path):
     """Bad verifier options and files: errors naming the option and the file."""
     import suitcap
 
-    try:
-        core = suitcap.core()
-    except ImportError:
-        pytest.skip("suitcap._core is not built")
-    dirs = _cnn_plugin_dirs()
-    if not dirs:
-        pytest.skip("the cnn plugin is not built (it needs the torch wheel at build time)")
+    core, dirs = _core_and_cnn_plugin_dirs()
     cfg = os.path.join(ROOT, "configs", "cnn.yaml")
     pdirs = dirs[:1] + list(suitcap.plugin_dirs())
     with pytest.raises(Exception, match="verify_threshold"):

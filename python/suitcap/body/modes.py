@@ -110,10 +110,9 @@ def _pca(x: np.ndarray, rank: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _frame_coefficients(d, o, mean, modes, ridge):
     """Per frame, ridge least squares of the mode coefficients on its observed displacements (as the inpainter)."""
     k, r = len(d), len(modes)
-    b = modes.reshape(r, -1, 3)
     c = np.zeros((k, r))
     for f in range(k):
-        bi = b[:, o[f]].reshape(r, -1)  # (r, 3 n_obs)
+        bi = modes[:, o[f]].reshape(r, -1)  # (r, 3 n_obs)
         y = (d[f, o[f]] - mean[o[f]]).reshape(-1)
         c[f] = np.linalg.solve(bi @ bi.T + ridge * np.eye(r), bi @ y)
     return c

@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .cornerdet import ModelError, export_pinned, load_pinned, sha256_file
+from .cornerdet import LoadedModel, ModelError, export_pinned, load_pinned, sha256_file
 
 PATCH = 32
 HALF = PATCH // 2
@@ -105,14 +105,6 @@ def keep(model, image: np.ndarray, xy: np.ndarray, threshold: float) -> np.ndarr
 # ----------------------------------------------------------------------------- files
 
 
-class LoadedVerifier:
-    def __init__(self, module, meta: dict, sha256: str):
-        self.module, self.meta, self.sha256 = module, meta, sha256
-
-    def __call__(self, x):
-        return self.module(x)
-
-
 def signature() -> dict:
     return {
         "format": FORMAT,
@@ -128,7 +120,7 @@ def export(model: CornerVerifyNet, path, extra: dict | None = None) -> str:
     return export_pinned(model, path, dict(signature(), channels=list(model.channels), **(extra or {})))
 
 
-def load(path, sha256: str | None = None) -> LoadedVerifier:
+def load(path, sha256: str | None = None) -> LoadedModel:
     """Load a TorchScript CornerVerifyNet, checking the pinned SHA-256 and the signature; raises ModelError."""
     path = Path(path)
     m, meta = load_pinned(path, sha256, "verifier")
@@ -138,7 +130,7 @@ def load(path, sha256: str | None = None) -> LoadedVerifier:
         out = m(torch.zeros(2, 1, PATCH, PATCH))
     if not (isinstance(out, torch.Tensor) and tuple(out.shape) == (2,)):
         raise ModelError(f"{path}: output must be logits [N]")
-    return LoadedVerifier(m, meta, sha256_file(path))
+    return LoadedModel(m, meta, sha256_file(path))
 
 
 # ----------------------------------------------------------------------------- data
@@ -217,13 +209,18 @@ def batch(rng, pix: np.ndarray, idx: np.ndarray, augment: bool) -> torch.Tensor:
     return torch.from_numpy(x)
 
 
-def evaluate(model, pix: np.ndarray, y: np.ndarray, threshold: float) -> dict:
+def scores(model, pix: np.ndarray) -> np.ndarray:
+    """sigmoid(logit) of stored samples (centre crops, no augmentation)."""
     model.eval()
     s = []
     with torch.no_grad():
-        for a in range(0, len(y), 2048):
-            s.append(torch.sigmoid(model(batch(None, pix, np.arange(a, min(a + 2048, len(y))), False))).numpy())
-    s = np.concatenate(s)
+        for a in range(0, len(pix), 2048):
+            s.append(torch.sigmoid(model(batch(None, pix, np.arange(a, min(a + 2048, len(pix))), False))).numpy())
+    return np.concatenate(s) if s else np.zeros(0, np.float32)
+
+
+def kept(s: np.ndarray, y: np.ndarray, threshold: float) -> dict:
+    """What a threshold keeps of samples scored ``s`` with labels ``y`` (1 = positive)."""
     pos = y > 0
     keep = s >= threshold
     return {
@@ -231,7 +228,6 @@ def evaluate(model, pix: np.ndarray, y: np.ndarray, threshold: float) -> dict:
         "negatives": int((~pos).sum()),
         "positives_kept": float(keep[pos].mean()),
         "negatives_removed": float(1 - keep[~pos].mean()),
-        "_scores": s,
     }
 
 
@@ -271,15 +267,12 @@ def train(
             torch.save({"model": model.state_dict(), "step": step + 1}, work / "verifier-last.pt")
     seconds = time.time() - t0
     model.eval()
-    va = evaluate(model, va_p, va_y, 0.0)
-    threshold = float(np.quantile(va.pop("_scores")[va_y > 0], 1 - KEEP_POSITIVES, method="lower"))
+    threshold = float(np.quantile(scores(model, va_p)[va_y > 0], 1 - KEEP_POSITIVES, method="lower"))
     metrics = {}
     for split in ("val", "test"):
         if (Path(samples) / f"verify-{split}.npz").is_file():
             p, y = _load_split(samples, split)
-            m = evaluate(model, p, y, threshold)
-            m.pop("_scores")
-            metrics[split] = m
+            metrics[split] = kept(scores(model, p), y, threshold)
     sha = export(model, out / "cornerverify.pt", {"threshold": threshold})
     info = {
         "format": "suitcap.model",
