@@ -104,7 +104,16 @@ def test_registration_with_unknown_phenotype(seq, built):
     assert np.median(slip) < SLIP_MEDIAN_MAX_MM, np.median(slip)
     # the seams are closed: extra triangles exist and the rest mesh report says what stayed open
     assert len(model.get("triangles", [])) > 100
-    assert len(init_rep["rest_mesh"]["open_loops"]) >= 3  # at least the neck and the two wrists stay open
+    # the pattern layout untangles the quads that registration folds (measured 46 -> 1) and the rest mesh closes:
+    # one component, a sphere with three holes, open only at the neck and the two wrists (as from the true fabric)
+    lay, rm = r["layout"], init_rep["rest_mesh"]
+    print(f"layout: {lay}; rest mesh: {rm['components']} component(s), Euler {rm['euler']}")
+    assert lay["bad_quads_before"] > 20 and lay["bad_quads_after"] <= 3, lay
+    assert rm["components"] == 1 and rm["euler"] == -1, (rm["components"], rm["euler"])
+    assert rm["non_manifold_edges"] == 0 and rm["non_manifold_vertices"] == 0
+    assert len(rm["open_loops"]) == 3 and all(x["opening"] is not None for x in rm["open_loops"]), [
+        (round(x["length_mm"]), x["opening"]) for x in rm["open_loops"]
+    ]
 
 
 def test_refinement_lowers_the_fit_error_on_held_out_frames(seq, built):
@@ -201,6 +210,11 @@ def test_bad_input_is_a_clear_error(seq, tmp_path):
     wrong = reg_mod.SequencePoints(pts.frames, [i + n for i in pts.ids], pts.xyz, "other-suit")
     with pytest.raises(reg_mod.RegistrationError, match="does not match"):
         reg_mod.register(wrong, topo)
+    # a topology whose corner_grid does not give [i, j] for every corner
+    doc = json.loads(Path(topo).read_text())
+    doc["corner_grid"] = doc["corner_grid"][:-1]
+    with pytest.raises(reg_mod.RegistrationError, match="corner_grid: expected"):
+        reg_mod.register(pts, doc)
     # the CLI: a missing frames folder → exit 2 with the path
     r = subprocess.run(
         [

@@ -23,7 +23,12 @@ body), the actor's phenotype or the truth poses.
    closest point of their panel as before. Corners seen in no frame are placed from the sewing pattern (their grid
    position in the panel, mapped by an affine fit to the nearest registered corners of the panel), projected onto
    their panel's rest surface, and counted (``unobserved``).
-5. The initial model (``model_from_registration``): Ṽ⁰ = the registered points on anny's rest mesh of the fitted
+5. **Pattern layout** (:func:`layout_panels`): each panel's corners re-placed as an as-rigid-as-possible image of
+   the panel's flat grid, pulled (robustly) towards the registered points and kept on the rest surface, so that
+   corners that slid along the surface in steps 3-4 no longer fold their quads. The rest mesh is built on this
+   layout (``Registration.layout_faces`` / ``layout_bary``); the model's corners stay where they were registered
+   unless ``layout_rest_shape``.
+6. The initial model (``model_from_registration``): Ṽ⁰ = the registered points on anny's rest mesh of the fitted
    phenotype, W⁰ = anny's weights interpolated barycentrically and merged into 16 joints, J⁰ = anny's bone heads.
 """
 
@@ -42,7 +47,9 @@ __all__ = [
     "RegistrationError",
     "Registration",
     "SequencePoints",
+    "bad_quads",
     "choose_rest_frame",
+    "layout_panels",
     "load_run_points",
     "load_truth_points",
     "model_from_registration",
@@ -272,6 +279,9 @@ class Registration:
     source_frame: np.ndarray  # (N,) frame whose point registered the corner, -1 = seen in no frame (interpolated)
     f_init: int
     report: dict = field(default_factory=dict)
+    # the pattern layout's placement (step 5), what the rest mesh is built on; None = faces / bary
+    layout_faces: np.ndarray | None = None
+    layout_bary: np.ndarray | None = None
 
 
 @dataclass
@@ -292,6 +302,18 @@ class RegisterOptions:
     # an extra frame is used only if its pose fit (the registered corners) ends within this RMS (mm); measured
     # 6.9-23 mm on the 8 s calisthenics run, 100-250 mm on squats and lunges fitted from the rest pose
     max_extra_rms_mm: float = 30.0
+    # step 5, the pattern layout (ARAP of each panel's flat grid against the registered corners): the data weight
+    # (per grid unit of the spring network; 0 = off), the neighbourhood (grid units), the Cauchy scale of the
+    # data residuals (x the panel's square) and the iterations. Measured on the whole calisthenics (310 frames):
+    # 60 of the 1201 quads folded or distorted -> 1 at weight 0.2, 12 at 1.0, 21 at 3.0 (docs/body.md)
+    layout_weight: float = 0.2
+    layout_radius: float = 2.5
+    layout_sigma: float = 1.0
+    layout_iterations: int = 30
+    # the model's rest shape from the laid-out corners too, not only the rest mesh's connectivity. Measured on the
+    # whole calisthenics: held-out fit error 2.54 -> 1.07 mm, but breathing at naturally hidden chest corners
+    # 0.92 -> 0.83 of the truth's and, on the 10-frame test sequence, hidden corners 4.4 -> 6.3 mm (docs/body.md)
+    layout_rest_shape: bool = False
 
 
 def _panel_slabs(points: np.ndarray, axis: np.ndarray, centre: np.ndarray, edges: np.ndarray):
@@ -571,6 +593,17 @@ def register(seq: SequencePoints, topology, opt: RegisterOptions | None = None, 
         )
     if len(unseen):
         _interpolate_unseen(anny, rest, topo, corner_panel, faces, bary)
+    layout = {}
+    lay_faces, lay_bary = faces.copy(), bary.copy()
+    if opt.layout_weight > 0 and "corner_grid" not in topo:
+        log("register: warning: the topology has no corner_grid: no pattern layout, the rest mesh may not close")
+    elif opt.layout_weight > 0:
+        layout = layout_panels(anny, rest, topo, corner_panel, lay_faces, lay_bary, src_frame >= 0, opt)
+        log(
+            f"register: pattern layout: {layout['bad_quads_before']} -> {layout['bad_quads_after']} folded or "
+            f"distorted quads, corners moved median {layout['moved_median_mm']:.1f} mm, max "
+            f"{layout['moved_max_mm']:.1f} mm"
+        )
     rep = {
         "rest_frame": rest_report,
         "icp_rms_mm": float(np.sqrt((dist0**2).mean())),
@@ -578,10 +611,13 @@ def register(seq: SequencePoints, topology, opt: RegisterOptions | None = None, 
         "extra_frames": extra,
         "unobserved_corners": int(len(unseen)),
         "unregistered_panels": blind,
+        "layout": layout,
         "phenotype": phen,
         "seconds": time.time() - t0,
     }
-    return Registration(phen, faces, bary, src_frame, int(seq.frames[k0]), rep)
+    if opt.layout_rest_shape:
+        faces, bary = lay_faces, lay_bary
+    return Registration(phen, faces, bary, src_frame, int(seq.frames[k0]), rep, lay_faces, lay_bary)
 
 
 def _interpolate_unseen(anny, rest, topo, corner_panel, faces, bary, neighbours: int = 12):
@@ -628,15 +664,105 @@ def _interpolate_unseen(anny, rest, topo, corner_panel, faces, bary, neighbours:
     faces[todo], bary[todo] = f, b
 
 
+def bad_quads(x: np.ndarray, quads: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Quads (Q, 4, clockwise seen from outside) folded or distorted at corner positions ``x`` (N, 3), given the
+    surface's outward normal at each corner: the quad's normal more than 60° from its corners' (or flipped), or an
+    edge longer than 2x or shorter than 0.3x the median edge (the criteria docs/body.md reports)."""
+    qn = np.cross(x[quads[:, 2]] - x[quads[:, 0]], x[quads[:, 3]] - x[quads[:, 1]])  # right-hand: inwards
+    ref = normals[quads].sum(axis=1)
+    cos = -np.einsum("ij,ij->i", qn, ref) / (np.linalg.norm(qn, axis=1) * np.linalg.norm(ref, axis=1) + 1e-12)
+    e = np.linalg.norm(x[quads] - x[np.roll(quads, -1, axis=1)], axis=2)
+    med = np.median(e)
+    return (cos < 0.5) | (e.max(axis=1) > 2 * med) | (e.min(axis=1) < 0.3 * med)
+
+
+def layout_panels(anny, rest, topo, corner_panel, faces, bary, seen, opt: RegisterOptions) -> dict:
+    """Step 5: the registered corners re-placed as a near-isometric image of their panel's flat pattern (in place).
+
+    A corner projected independently to its closest point (steps 3, 4) can slide along the surface: where the body
+    model and the actor differ, neighbours swap or bunch and their quads fold (60 of 1201 on the whole
+    calisthenics), and the rest mesh cannot close there. The suit is a printed grid, so each panel's corners are
+    laid out by as-rigid-as-possible deformation (Sorkine & Alexa 2007) of the panel's grid (``corner_grid`` x the
+    panel's square, the median registered edge): springs between corners up to ``layout_radius`` grid units apart
+    (weight 1/d²), each corner's local rotation a 3x2 orthonormal frame turned to the surface's outer side, a
+    Cauchy-robust pull (``layout_weight``, scale ``layout_sigma`` squares) to the registered point of every corner
+    some frame showed (the interpolated ones have none), and every iteration ends with a projection onto the
+    panel's faces of the rest mesh (libigl). Hand-written (numpy, scipy.sparse): libigl's ARAP takes only hard
+    constraints and triangle meshes. Returns a report."""
+    import igl
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spl
+    from scipy.spatial import cKDTree
+
+    af = np.asarray(anny.faces, dtype=np.int64)
+    fn = np.cross(rest[af[:, 1]] - rest[af[:, 0]], rest[af[:, 2]] - rest[af[:, 0]])  # anny: ccw, outwards
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True) + 1e-12
+    grid = np.asarray(topo["corner_grid"], dtype=np.float64).reshape(-1, 2)
+    quads = np.array([q["corners"] for q in topo["quads"]], dtype=np.int64).reshape(-1, 4)
+    x0 = np.einsum("nk,nkc->nc", bary, rest[af[faces]])
+    before = int(bad_quads(x0, quads, fn[faces]).sum())
+    for pi in np.unique(corner_panel):
+        m = np.flatnonzero(corner_panel == pi)
+        pairs = cKDTree(grid[m]).query_pairs(opt.layout_radius, output_type="ndarray")
+        if len(m) < 3 or len(pairs) == 0:
+            continue
+        i, j = pairs[:, 0], pairs[:, 1]
+        dg = np.linalg.norm(grid[m][i] - grid[m][j], axis=1)
+        unit = dg < opt.layout_radius + 1e-6  # every spring: the chords of a curved panel set its scale
+        if not unit.any():
+            continue  # no registered edge to give the panel's scale: left as placed
+        y = x0[m]
+        step = float(np.median((np.linalg.norm(y[i] - y[j], axis=1) / dg)[unit]))
+        p2 = grid[m] * step
+        w = 1.0 / dg**2
+        n = len(m)
+        wm = sp.coo_matrix((np.r_[w, w], (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
+        lap = sp.diags(np.asarray(wm.sum(axis=1)).ravel()) - wm
+        fs = anny.panel_faces(int(pi))
+        pf = np.ascontiguousarray(af[fs])
+        c0 = np.where(seen[m], opt.layout_weight, 0.0)
+        x, fi = y.copy(), faces[m].copy()
+        dp = p2[i] - p2[j]
+        for _ in range(opt.layout_iterations):
+            c = c0 / (1.0 + (np.linalg.norm(x - y, axis=1) / (opt.layout_sigma * step)) ** 2)
+            a = np.zeros((n, 3, 2))
+            outer = w[:, None, None] * (x[i] - x[j])[:, :, None] * dp[:, None, :]
+            np.add.at(a, i, outer)
+            np.add.at(a, j, outer)
+            u, _, vt = np.linalg.svd(a, full_matrices=False)
+            rot = u @ vt
+            flip = np.einsum("nc,nc->n", np.cross(rot[:, :, 0], rot[:, :, 1]), fn[fi]) < 0
+            u[flip, :, 1] *= -1  # the grid's x right, y up is counter-clockwise seen from outside
+            rot = u @ vt
+            rhs = c[:, None] * y
+            t = 0.5 * w[:, None] * np.einsum("nab,nb->na", rot[i] + rot[j], dp)
+            np.add.at(rhs, i, t)
+            np.add.at(rhs, j, -t)
+            x = spl.spsolve((lap + sp.diags(c + 1e-9)).tocsc(), rhs)
+            _, idx, x = igl.point_mesh_squared_distance(np.ascontiguousarray(x), rest, pf)
+            fi = fs[np.asarray(idx, dtype=np.int64)]
+        tri = rest[af[fi]]
+        faces[m], bary[m] = fi, _bary(np.asarray(x), tri[:, 0], tri[:, 1], tri[:, 2])
+    x1 = np.einsum("nk,nkc->nc", bary, rest[af[faces]])
+    moved = np.linalg.norm(x1 - x0, axis=1)
+    return {
+        "bad_quads_before": before,
+        "bad_quads_after": int(bad_quads(x1, quads, fn[faces]).sum()),
+        "moved_median_mm": float(np.median(moved)),
+        "moved_max_mm": float(moved.max()),
+    }
+
+
 def _load_topology(topology) -> dict:
     if isinstance(topology, dict):
-        return topology
-    path = os.fspath(topology)
-    try:
-        with open(path, encoding="utf-8") as f:
-            doc = json.load(f)
-    except (OSError, ValueError) as e:
-        raise RegistrationError(f"{path}: cannot read the suit topology ({e})") from None
+        doc, path = topology, "topology"
+    else:
+        path = os.fspath(topology)
+        try:
+            with open(path, encoding="utf-8") as f:
+                doc = json.load(f)
+        except (OSError, ValueError) as e:
+            raise RegistrationError(f"{path}: cannot read the suit topology ({e})") from None
     for k in ("num_corners", "quads", "corner_panel"):
         if k not in doc:
             raise RegistrationError(f"{path}: {k}: missing (not a suitcap.suit-topology file)")
@@ -644,6 +770,13 @@ def _load_topology(topology) -> dict:
         raise RegistrationError(
             f"{path}: corner_panel: {len(doc['corner_panel'])} entries, expected num_corners = {doc['num_corners']}"
         )
+    grid = doc.get("corner_grid")
+    try:
+        grid_ok = grid is None or np.asarray(grid, dtype=np.float64).shape == (int(doc["num_corners"]), 2)
+    except (TypeError, ValueError):
+        grid_ok = False
+    if not grid_ok:
+        raise RegistrationError(f"{path}: corner_grid: expected [i, j] for each of the {doc['num_corners']} corners")
     return doc
 
 

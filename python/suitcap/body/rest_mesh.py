@@ -19,7 +19,7 @@ anny's template surface (a Voronoi-dual remeshing, cf. ACVD, Valette et al. 2008
    or twice in one direction) and every fold-over (normal against anny's there) is dropped;
 5. the holes this leaves are triangulated by CGAL (``_core.body_fill_holes``, modules/body/rest_mesh.h), except
    one boundary loop per opening of the covered region (neck, wrists): the loop with the most seeds whose cell
-   touches that opening.
+   touches that opening; pieces that carry no suit corner (small closed caps of added vertices) are dropped.
 
 Hand-written here: the midpoint subdivision, the farthest-point loop, the dual extraction and the filters
 (numpy); the distances are scipy's Dijkstra, the hole filling CGAL's.
@@ -67,6 +67,11 @@ def _split_quads(quads: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.concatenate(
         [np.where(s, quads[:, [0, 1, 2]], quads[:, [0, 1, 3]]), np.where(s, quads[:, [0, 2, 3]], quads[:, [1, 2, 3]])]
     )
+
+
+def _quad_adjacency(quads: np.ndarray, n: int) -> sp.coo_matrix:
+    a, b = quads.ravel(), np.roll(quads, -1, axis=1).ravel()
+    return sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
 
 
 def _edge_keys(tris: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -164,9 +169,9 @@ def complete_rest_mesh(
     *,
     min_distance: float = 0.7,
     max_normal_angle_deg: float = 75.0,
-    max_hole_perimeter: float = 12.0,
+    max_hole_perimeter: float = 20.0,
     opening_names: list[str] | None = None,
-    max_rounds: int = 4,
+    max_rounds: int = 8,
     subdivide: float = 4.0,
 ) -> RestMesh:
     """The complete, quad-dominant rest mesh (see the module's docstring).
@@ -389,6 +394,13 @@ def complete_rest_mesh(
         holes["cleared"] += int(bad.sum())
         tri = tri[~bad]
     fill_count = holes["triangles"]
+    # pieces with no suit corner (a closed cap of added vertices the dual and a hole filling left apart from the
+    # body, 4-6 vertices) go: the body is the components that carry corners
+    adj = sp.coo_matrix((np.ones(tri.size), (tri.ravel(), np.roll(tri, -1, axis=1).ravel())), shape=(nx, nx))
+    _, comp = csgraph.connected_components(adj + adj.T + _quad_adjacency(quads, nx), directed=False)
+    stray = ~np.isin(comp[tri], comp[:n]).any(axis=1)
+    stray_components = int(len(np.unique(comp[tri[stray][:, 0]]))) if stray.any() else 0
+    tri = tri[~stray]
     # added vertices left in no triangle (their dual triangles dropped, the hole filled over them) go
     unused = np.setdiff1d(np.arange(n, nx), np.concatenate([quad_tris.ravel(), tri.ravel()]))
     if len(unused):
@@ -452,6 +464,7 @@ def complete_rest_mesh(
         "hole_triangles": fill_count,
         "hole_rounds": holes["rounds"],
         "cleared_triangles": holes["cleared"],
+        "stray_components_dropped": stray_components,
         "components": topo["components"],
         "euler": topo["euler"],
         "non_manifold_edges": topo["non_manifold_edges"],

@@ -148,7 +148,10 @@ def init_model(
     rest_v, _ = bodymod.rest_mesh(reg.phenotype)
     _, panel_of_face = suitgen.make_panels(tm)
     quads = np.array([q["corners"] for q in topo["quads"]], dtype=np.int64).reshape(-1, 4)
-    mesh = complete_rest_mesh(reg.faces, reg.bary, quads, rest_v, tm.faces, panel_of_face >= 0)
+    # the connectivity from the pattern layout (untangled), the corners' positions as registered
+    lay_f = reg.faces if reg.layout_faces is None else reg.layout_faces
+    lay_b = reg.bary if reg.layout_bary is None else reg.layout_bary
+    mesh = complete_rest_mesh(lay_f, lay_b, quads, rest_v, tm.faces, panel_of_face >= 0)
     n = len(reg.faces)
     model = model_from_corners(
         np.concatenate([reg.faces, mesh.extra_face]),
