@@ -314,6 +314,11 @@ class RegisterOptions:
     # whole calisthenics: held-out fit error 2.54 -> 1.07 mm, but breathing at naturally hidden chest corners
     # 0.92 -> 0.83 of the truth's and, on the 10-frame test sequence, hidden corners 4.4 -> 6.3 mm (docs/body.md)
     layout_rest_shape: bool = False
+    # only the corners of the quads registration folded take their laid-out place in the model (ignored with
+    # layout_rest_shape). Measured on the whole calisthenics: held-out fit 2.54 -> 0.80 mm, all hidden corners p95
+    # 13.8 -> 5.4 mm, refined rest shape's folded quads 45 -> 10, but breathing at naturally hidden chest corners
+    # 0.92 -> 0.85 (docs/body.md)
+    layout_fix_folds: bool = False
 
 
 def _panel_slabs(points: np.ndarray, axis: np.ndarray, centre: np.ndarray, edges: np.ndarray):
@@ -617,6 +622,10 @@ def register(seq: SequencePoints, topology, opt: RegisterOptions | None = None, 
     }
     if opt.layout_rest_shape:
         faces, bary = lay_faces, lay_bary
+    elif layout and opt.layout_fix_folds:
+        # only the corners of the quads registration folded take their laid-out place
+        bc = np.asarray(layout["bad_corners"], dtype=np.int64)
+        faces[bc], bary[bc] = lay_faces[bc], lay_bary[bc]
     return Registration(phen, faces, bary, src_frame, int(seq.frames[k0]), rep, lay_faces, lay_bary)
 
 
@@ -700,7 +709,8 @@ def layout_panels(anny, rest, topo, corner_panel, faces, bary, seen, opt: Regist
     grid = np.asarray(topo["corner_grid"], dtype=np.float64).reshape(-1, 2)
     quads = np.array([q["corners"] for q in topo["quads"]], dtype=np.int64).reshape(-1, 4)
     x0 = np.einsum("nk,nkc->nc", bary, rest[af[faces]])
-    before = int(bad_quads(x0, quads, fn[faces]).sum())
+    bad0 = bad_quads(x0, quads, fn[faces])
+    before = int(bad0.sum())
     for pi in np.unique(corner_panel):
         m = np.flatnonzero(corner_panel == pi)
         pairs = cKDTree(grid[m]).query_pairs(opt.layout_radius, output_type="ndarray")
@@ -747,6 +757,7 @@ def layout_panels(anny, rest, topo, corner_panel, faces, bary, seen, opt: Regist
     moved = np.linalg.norm(x1 - x0, axis=1)
     return {
         "bad_quads_before": before,
+        "bad_corners": np.unique(quads[bad0]).tolist(),
         "bad_quads_after": int(bad_quads(x1, quads, fn[faces]).sum()),
         "moved_median_mm": float(np.median(moved)),
         "moved_max_mm": float(moved.max()),
