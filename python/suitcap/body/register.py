@@ -305,7 +305,7 @@ class RegisterOptions:
     # step 5, the pattern layout (ARAP of each panel's flat grid against the registered corners): the data weight
     # (per grid unit of the spring network; 0 = off), the neighbourhood (grid units), the Cauchy scale of the
     # data residuals (x the panel's square) and the iterations. Measured on the whole calisthenics (310 frames):
-    # 60 of the 1201 quads folded or distorted -> 1 at weight 0.2, 12 at 1.0, 21 at 3.0 (docs/body.md)
+    # 60 of the 1201 quads folded or distorted -> 1 at weight 0.2 (the prototype: 12 at 1.0, 21 at 3.0)
     layout_weight: float = 0.2
     layout_radius: float = 2.5
     layout_sigma: float = 1.0
@@ -692,8 +692,8 @@ def layout_panels(anny, rest, topo, corner_panel, faces, bary, seen, opt: Regist
     model and the actor differ, neighbours swap or bunch and their quads fold (60 of 1201 on the whole
     calisthenics), and the rest mesh cannot close there. The suit is a printed grid, so each panel's corners are
     laid out by as-rigid-as-possible deformation (Sorkine & Alexa 2007) of the panel's grid (``corner_grid`` x the
-    panel's square, the median registered edge): springs between corners up to ``layout_radius`` grid units apart
-    (weight 1/d²), each corner's local rotation a 3x2 orthonormal frame turned to the surface's outer side, a
+    panel's square, the median registered chord per grid unit): springs between corners up to ``layout_radius``
+    grid units apart (weight 1/d²), each corner's local rotation a 3x2 orthonormal frame turned to the surface's outer side, a
     Cauchy-robust pull (``layout_weight``, scale ``layout_sigma`` squares) to the registered point of every corner
     some frame showed (the interpolated ones have none), and every iteration ends with a projection onto the
     panel's faces of the rest mesh (libigl). Hand-written (numpy, scipy.sparse): libigl's ARAP takes only hard
@@ -718,11 +718,9 @@ def layout_panels(anny, rest, topo, corner_panel, faces, bary, seen, opt: Regist
             continue
         i, j = pairs[:, 0], pairs[:, 1]
         dg = np.linalg.norm(grid[m][i] - grid[m][j], axis=1)
-        unit = dg < opt.layout_radius + 1e-6  # every spring: the chords of a curved panel set its scale
-        if not unit.any():
-            continue  # no registered edge to give the panel's scale: left as placed
         y = x0[m]
-        step = float(np.median((np.linalg.norm(y[i] - y[j], axis=1) / dg)[unit]))
+        # the panel's square: the median chord per grid unit over every spring (a curved panel's chords set it)
+        step = float(np.median(np.linalg.norm(y[i] - y[j], axis=1) / dg))
         p2 = grid[m] * step
         w = 1.0 / dg**2
         n = len(m)

@@ -69,11 +69,6 @@ def _split_quads(quads: np.ndarray, x: np.ndarray) -> np.ndarray:
     )
 
 
-def _quad_adjacency(quads: np.ndarray, n: int) -> sp.coo_matrix:
-    a, b = quads.ravel(), np.roll(quads, -1, axis=1).ravel()
-    return sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
-
-
 def _edge_keys(tris: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Directed (a * n + b) and undirected (min * n + max) keys of the triangles' edges, (T, 3) each."""
     a, b = tris, np.roll(tris, -1, axis=1)
@@ -396,8 +391,11 @@ def complete_rest_mesh(
     fill_count = holes["triangles"]
     # pieces with no suit corner (a closed cap of added vertices the dual and a hole filling left apart from the
     # body, 4-6 vertices) go: the body is the components that carry corners
-    adj = sp.coo_matrix((np.ones(tri.size), (tri.ravel(), np.roll(tri, -1, axis=1).ravel())), shape=(nx, nx))
-    _, comp = csgraph.connected_components(adj + adj.T + _quad_adjacency(quads, nx), directed=False)
+    with_quads = np.concatenate([quad_tris, tri])
+    adj = sp.coo_matrix(
+        (np.ones(with_quads.size), (with_quads.ravel(), np.roll(with_quads, -1, axis=1).ravel())), shape=(nx, nx)
+    )
+    _, comp = csgraph.connected_components(adj, directed=False)
     stray = ~np.isin(comp[tri], comp[:n]).any(axis=1)
     stray_components = int(len(np.unique(comp[tri[stray][:, 0]]))) if stray.any() else 0
     tri = tri[~stray]
