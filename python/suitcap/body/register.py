@@ -692,12 +692,12 @@ def layout_panels(anny, rest, topo, corner_panel, faces, bary, seen, opt: Regist
     model and the actor differ, neighbours swap or bunch and their quads fold (60 of 1201 on the whole
     calisthenics), and the rest mesh cannot close there. The suit is a printed grid, so each panel's corners are
     laid out by as-rigid-as-possible deformation (Sorkine & Alexa 2007) of the panel's grid (``corner_grid`` x the
-    panel's square, the median registered chord per grid unit): springs between corners up to ``layout_radius``
-    grid units apart (weight 1/d²), each corner's local rotation a 3x2 orthonormal frame turned to the surface's outer side, a
-    Cauchy-robust pull (``layout_weight``, scale ``layout_sigma`` squares) to the registered point of every corner
-    some frame showed (the interpolated ones have none), and every iteration ends with a projection onto the
-    panel's faces of the rest mesh (libigl). Hand-written (numpy, scipy.sparse): libigl's ARAP takes only hard
-    constraints and triangle meshes. Returns a report."""
+    panel's square, the median registered chord per grid unit): springs between corners up to
+    ``layout_radius`` grid units apart (weight 1/d²), each corner's local rotation a 3x2 orthonormal frame turned
+    to the surface's outer side, a Cauchy-robust pull (``layout_weight``, scale ``layout_sigma`` squares) to the
+    registered point of every corner some frame showed (the interpolated ones have none), and every iteration
+    ends with a projection onto the panel's faces of the rest mesh (libigl). Hand-written (numpy, scipy.sparse):
+    libigl's ARAP takes only hard constraints and triangle meshes. Returns a report."""
     import igl
     import scipy.sparse as sp
     import scipy.sparse.linalg as spl
