@@ -131,7 +131,7 @@ def _modes_arg(sp):
         "--modes-iterations",
         type=int,
         default=None,
-        help="missing-data refits of the modes on the observed displacements (default 10; 0: the hole-filled PCA "
+        help="missing-data refits of the modes on the observed displacements (default 60; 0: the hole-filled PCA "
         "alone)",
     )
 

@@ -31,9 +31,12 @@ DEFAULT_RANK = 8
 # calisthenics (310 frames) it raised the breathing recovered at naturally hidden chest corners from 0.84 to 0.92 of
 # the truth's (prior weight 2 / 5 / 20 frames: 0.93 / 0.92 / 0.90; 30 iterations 0.91) and lowered the hidden-corner
 # error (seen in other frames: median / p95 0.29 / 1.87 → 0.23 / 1.53 mm); on the 80-frame training the breathing
-# went 0.80 → 0.76 (docs/body.md "Displacement modes").
-ALS_ITERATIONS = 10
-ALS_PRIOR_FRAMES = 5.0
+# went 0.80 → 0.76 (docs/body.md "Displacement modes"). Session 8, with the models of the pattern layout (their
+# fit residuals are smaller, so the observed entries deserve more trust): 60 iterations at a prior of 0.1 frames
+# give 0.93 instead of 0.85 (registered corners as the rest shape: 0.97 instead of 0.92; the 80-frame training:
+# 0.79 instead of 0.76). Chosen on the held-out yoga sequence.
+ALS_ITERATIONS = 60
+ALS_PRIOR_FRAMES = 0.1
 
 
 def observed_displacements(

@@ -27,7 +27,8 @@ body), the actor's phenotype or the truth poses.
    the panel's flat grid, pulled (robustly) towards the registered points and kept on the rest surface, so that
    corners that slid along the surface in steps 3-4 no longer fold their quads. The rest mesh is built on this
    layout (``Registration.layout_faces`` / ``layout_bary``); the model's corners stay where they were registered
-   unless ``layout_rest_shape``.
+   (options: those of the folded quads take their laid-out place with ``layout_fix_folds``, all of them with
+   ``layout_rest_shape``).
 6. The initial model (``model_from_registration``): Ṽ⁰ = the registered points on anny's rest mesh of the fitted
    phenotype, W⁰ = anny's weights interpolated barycentrically and merged into 16 joints, J⁰ = anny's bone heads.
 """
@@ -315,9 +316,10 @@ class RegisterOptions:
     # 0.92 -> 0.83 of the truth's and, on the 10-frame test sequence, hidden corners 4.4 -> 6.3 mm (docs/body.md)
     layout_rest_shape: bool = False
     # only the corners of the quads registration folded take their laid-out place in the model (ignored with
-    # layout_rest_shape). Measured on the whole calisthenics: held-out fit 2.54 -> 0.80 mm, all hidden corners p95
-    # 13.8 -> 5.4 mm, refined rest shape's folded quads 45 -> 10, but breathing at naturally hidden chest corners
-    # 0.92 -> 0.85 (docs/body.md)
+    # layout_rest_shape). Measured on the whole calisthenics (with the modes' 60 refits): held-out fit 2.54 ->
+    # 0.80 mm, all hidden corners p95 11.3 -> 5.0 mm, the refined rest shape's folded quads 45 -> 10; breathing at
+    # naturally hidden chest corners 0.97 -> 0.93. Off: on scripts/demo's 2 frames it moves observed corners up to
+    # 180 mm, refinement then treats them as mislabels and its fit ends 4.28 mm off instead of 0.08 (docs/body.md)
     layout_fix_folds: bool = False
 
 
@@ -790,7 +792,7 @@ def _load_topology(topology) -> dict:
 
 
 def model_from_registration(reg: Registration, topology, suit_name: str = "", joints=JOINTS_16, out=None):
-    """The initial actor model (Ṽ⁰, W⁰, J⁰) from a registration (module docstring, step 5)."""
+    """The initial actor model (Ṽ⁰, W⁰, J⁰) from a registration (module docstring, step 6)."""
     topo = _load_topology(topology)
     return model_from_corners(
         reg.faces,
