@@ -1,6 +1,7 @@
 #include "labeling/labeling.h"
 
 #include <algorithm>
+#include <cmath>
 #include <map>
 #include <set>
 
@@ -25,6 +26,10 @@ bool LabelingOptions::Check(std::string* error) const {
     *error = "'min_support': must be in [1, 4]";
     return false;
   }
+  if (!(max_skew >= 0)) {
+    *error = "'max_skew': must be >= 0 (0: off)";
+    return false;
+  }
   return true;
 }
 
@@ -42,7 +47,10 @@ OptionBinder<LabelingOptions> LabelingOptions::Binder() {
            "labeled corners that must agree on an unread square's code and orientation (1-4; with one, "
            "the classifier's orientation must agree up to a half turn)")
       .Add("require_two_quads", &LabelingOptions::require_two_quads,
-           "keep only labels confirmed by both codes next to a corner");
+           "keep only labels confirmed by both codes next to a corner")
+      .Add("max_skew", &LabelingOptions::max_skew,
+           "drop the labels a quad alone gave when |c0 + c2 - c1 - c3| exceeds this part of its mean side "
+           "(0: off)");
   return b;
 }
 
@@ -81,9 +89,29 @@ struct Proposal {
 
 }  // namespace
 
+double QuadSkew(const std::vector<Corner>& corners, const std::array<int, 4>& q) {
+  double side = 0;
+  for (int i = 0; i < 4; ++i) {
+    const Corner& a = corners[q[i]];
+    const Corner& b = corners[q[(i + 1) % 4]];
+    side += std::hypot(a.x - b.x, a.y - b.y) / 4;
+  }
+  const double dx = corners[q[0]].x + corners[q[2]].x - corners[q[1]].x - corners[q[3]].x;
+  const double dy = corners[q[0]].y + corners[q[2]].y - corners[q[1]].y - corners[q[3]].y;
+  return side > 0 ? std::hypot(dx, dy) / side : INFINITY;
+}
+
 LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 4>>& candidates,
-                            const std::vector<QuadResult>& accepted, const LabelingOptions& options) {
+                            const std::vector<QuadResult>& accepted, const LabelingOptions& options,
+                            const std::vector<Corner>& corners) {
   LabelingResult out;
+  const bool check_skew = options.max_skew > 0 && !corners.empty();
+  if (check_skew) {
+    for (const auto& c : candidates)
+      for (int d : c)
+        SUITCAP_CHECK(d >= 0 && d < static_cast<int>(corners.size()))
+            << "candidate refers to detection " << d;
+  }
   std::map<std::string, std::vector<AcceptedQuad>> by_code;
   std::vector<Pending> pending;
   auto corners_of = [&](int candidate, int orientation) {
@@ -312,10 +340,24 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
     out.counts.misread_squares += p.was_read && p.taken && !p.read;
   }
 
+  std::set<int> skewed;  // detections labeled by one skewed quad alone
+  if (check_skew) {
+    for (const AcceptedQuad& q : out.quads) {
+      if (QuadSkew(corners, q.corners) <= options.max_skew) continue;
+      for (int d : q.corners) {
+        const auto it = id_of.find(d);
+        if (it != id_of.end() && support[{d, it->second}] < 2) skewed.insert(d);
+      }
+    }
+  }
   for (const auto& [det, id] : id_of) {
     const int s = support[{det, id}];
     if (s >= 2) ++out.counts.confirmed;
     if (options.require_two_quads && s < 2) continue;
+    if (skewed.count(det)) {
+      ++out.counts.skewed_dropped;
+      continue;
+    }
     out.labels.emplace_back(det, id);
   }
   std::sort(out.labels.begin(), out.labels.end());

@@ -62,6 +62,13 @@ struct LabelingOptions {
   // read and agreeing). Off by default: the paper keeps single-quad labels and
   // relies on the triangulator's outlier filter.
   bool require_two_quads = false;
+  // A square's image is close to a parallelogram: |c0 + c2 - c1 - c3| is a
+  // small part of its mean side. A quad that labeled corners with a larger
+  // skew than this has a detection in the wrong place, most often a false
+  // corner where the square's edge meets an occluding contour (the true
+  // corner is hidden); the labels of its corners that no other quad gave are
+  // dropped. 0 = off. Needs the corners' positions (LabelCorners' `corners`).
+  double max_skew = 0.0;
 
   bool Check(std::string* error) const;
   static OptionBinder<LabelingOptions> Binder();
@@ -89,6 +96,7 @@ struct LabelingCounts {
   int unconfirmed_reads = 0;      // ... and those that labeled nothing
   int inferred_squares = 0;       // unread squares labeled from their corners (misread ones included)
   int misread_squares = 0;        // ... of them, squares whose unsure read the labels contradicted
+  int skewed_dropped = 0;         // labels dropped by max_skew
 };
 
 struct LabelingResult {
@@ -97,7 +105,12 @@ struct LabelingResult {
   LabelingCounts counts;
 };
 
+// `corners` (the detections the candidates index) is needed only by max_skew.
 LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 4>>& candidates,
-                            const std::vector<QuadResult>& accepted, const LabelingOptions& options);
+                            const std::vector<QuadResult>& accepted, const LabelingOptions& options,
+                            const std::vector<Corner>& corners = {});
+
+// |c0 + c2 - c1 - c3| / mean side of the quad `q` (detection indices into `corners`).
+double QuadSkew(const std::vector<Corner>& corners, const std::array<int, 4>& q);
 
 }  // namespace suitcap

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <string>
 #include <utility>
 #include <vector>
@@ -478,7 +479,7 @@ TEST(LabelingOptions, CheckAndBinder) {
   // The binder exposes the options with their defaults (parsing through it
   // is tested with the config, modules/pipeline/config_test.cc).
   const std::vector<OptionDesc> d = LabelingOptions::Binder().Describe();
-  ASSERT_EQ(d.size(), 6u);
+  ASSERT_EQ(d.size(), 7u);
   EXPECT_EQ(d[0].name, "min_confidence");
   EXPECT_EQ(d[0].type, OptionType::kDouble);
   EXPECT_EQ(d[0].default_value, "0");
@@ -493,7 +494,51 @@ TEST(LabelingOptions, CheckAndBinder) {
   EXPECT_EQ(d[5].name, "require_two_quads");
   EXPECT_EQ(d[5].type, OptionType::kBool);
   EXPECT_EQ(d[5].default_value, "false");
+  EXPECT_EQ(d[6].name, "max_skew");
+  EXPECT_EQ(d[6].default_value, "0");
 }
 
 }  // namespace
+// Detections at their grid positions (20 px squares), numbered as above.
+std::vector<Corner> GridCorners() {
+  //                    det 0     1         2        3         4         5       6
+  const double xy[7][2] = {{20, 20}, {20, 40}, {20, 0}, {40, 20}, {40, 40}, {0, 0}, {0, 20}};
+  std::vector<Corner> c;
+  for (const auto& p : xy) c.push_back({p[0], p[1], 1.0});
+  return c;
+}
+
+TEST(Labeling, MaxSkewDropsTheLabelsOnlyASkewedQuadGave) {
+  const Suit suit = TinySuit();
+  const std::vector<QuadResult> reads = {Read(0, kAbUpright, "AB"), Read(1, kCdUpright, "CD")};
+  std::vector<Corner> corners = GridCorners();
+  EXPECT_DOUBLE_EQ(QuadSkew(corners, kCandidates[0]), 0.0);
+  LabelingOptions o;
+  o.max_skew = 0.25;
+  const LabelingResult clean = LabelCorners(suit, kCandidates, reads, o, corners);
+  EXPECT_EQ(clean.labels.size(), 7u);
+  EXPECT_EQ(clean.counts.skewed_dropped, 0);
+  // AB's top-left (id 0, det 5) is a false corner 7 px along the square's top edge, as where an
+  // occluding contour cuts the edge: skew 7 / 18.4 = 0.38.
+  corners[5].x += 7;
+  EXPECT_NEAR(QuadSkew(corners, kCandidates[0]), 7.0 / ((13 + 20 + 20 + std::hypot(7.0, 20.0)) / 4), 1e-12);
+  const LabelingResult r = LabelCorners(suit, kCandidates, reads, o, corners);
+  // AB's corners that CD does not share (dets 5, 2, 6) lose their labels; det 0 (id 3) keeps its
+  // label, CD gave it too.
+  EXPECT_EQ(r.labels, (Labels{{0, 3}, {1, 5}, {3, 4}, {4, 6}}));
+  EXPECT_EQ(r.counts.skewed_dropped, 3);
+  // Off (0) or a looser bound: every label stays.
+  o.max_skew = 0.0;
+  EXPECT_EQ(LabelCorners(suit, kCandidates, reads, o, corners).labels.size(), 7u);
+  o.max_skew = 0.5;
+  EXPECT_EQ(LabelCorners(suit, kCandidates, reads, o, corners).labels.size(), 7u);
+  // Without positions the check cannot run and labels nothing differently.
+  o.max_skew = 0.25;
+  EXPECT_EQ(LabelCorners(suit, kCandidates, reads, o).labels.size(), 7u);
+  std::string err;
+  o.max_skew = -1;
+  EXPECT_FALSE(o.Check(&err));
+  EXPECT_NE(err.find("max_skew"), std::string::npos);
+}
+
 }  // namespace suitcap

@@ -81,7 +81,7 @@ ImageResult Pipeline::ProcessImage(Worker& w, const cv::Mat& grey, const Suit& s
   const std::vector<QuadResult> accepted =
       cands.corners.empty() ? std::vector<QuadResult>{} : w.quad_classifier->Classify(cands.view());
   auto t3 = Clock::now();
-  r.labeling = LabelCorners(suit, cands.corners, accepted, config_.labeling);
+  r.labeling = LabelCorners(suit, cands.corners, accepted, config_.labeling, r.corners);
   auto t4 = Clock::now();
   r.timings.corners_ms = Ms(t0, t1);
   r.timings.quads_ms = Ms(t1, t2);
@@ -155,7 +155,8 @@ std::string ImageResultToJson(const ImageResult& r, const std::string& image_pat
                  {"confirmed_reads", lc.confirmed_reads},
                  {"unconfirmed_reads", lc.unconfirmed_reads},
                  {"inferred_squares", lc.inferred_squares},
-                 {"misread_squares", lc.misread_squares}};
+                 {"misread_squares", lc.misread_squares},
+                 {"skewed_dropped", lc.skewed_dropped}};
   j["timings_ms"] = {{"read", r.timings.read_ms},
                      {"corners", r.timings.corners_ms},
                      {"quads", r.timings.quads_ms},
@@ -209,6 +210,7 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& src)
     r.labeling.counts.unconfirmed_reads = c.value("unconfirmed_reads", 0);
     r.labeling.counts.inferred_squares = c.value("inferred_squares", 0);
     r.labeling.counts.misread_squares = c.value("misread_squares", 0);
+    r.labeling.counts.skewed_dropped = c.value("skewed_dropped", 0);
     return r;
   } catch (const json::exception& e) {
     ThrowInputError(src, "", std::string("image result lacks a field: ") + e.what());

@@ -45,9 +45,12 @@ inline std::filesystem::path ShippedModelDir() {
 
 // Reads a model file, checks its pinned SHA-256 (when `sha256` is set) and
 // loads it as TorchScript in eval mode with its suitcap.json signature
-// (parsed into `meta`); every error starts with `where`.
+// (parsed into `meta`); every error starts with `where`. With `optimize`, the
+// graph then goes through torch::jit::optimize_for_inference (the C++ side of
+// torch.jit.optimize_for_inference): convolutions run on oneDNN kernels, 2-2.6x
+// faster for the quad networks on 2 CPU cores (docs/cnn.md), outputs within 2e-5.
 inline torch::jit::Module LoadPinned(const std::filesystem::path& path, const std::string& sha256,
-                                     const std::string& where, nlohmann::json* meta) {
+                                     const std::string& where, nlohmann::json* meta, bool optimize = false) {
   std::ifstream f(path, std::ios::binary);
   if (!f) throw Error(where + ": file not found");
   std::stringstream ss;
@@ -73,6 +76,15 @@ inline torch::jit::Module LoadPinned(const std::filesystem::path& path, const st
     *meta = nlohmann::json::parse(extra["suitcap.json"]);
   } catch (const std::exception&) {
     throw Error(where + ": no suitcap.json signature in the model file");
+  }
+  if (optimize) {
+    try {
+      module = torch::jit::optimize_for_inference(module);
+    } catch (const std::exception& e) {
+      std::string msg = e.what();
+      throw Error(where + ": optimize_for_inference failed (" + msg.substr(0, msg.find('\n')) +
+                  "); set the plugin option 'optimize: false'");
+    }
   }
   return module;
 }

@@ -78,6 +78,9 @@ class CnnCornerDetector : public CornerDetector {
     double border_px = 3.0;
     // libtorch intra-op threads (process-wide setting); 0 = leave as is.
     int threads = 1;
+    // torch::jit::optimize_for_inference at load (oneDNN convolutions);
+    // false runs the graph as saved.
+    bool optimize = true;
     // CornerVerifyNet: a corner stays iff sigmoid(logit) >= this; 0 = no
     // verifier (configs/cnn.yaml: the shipped verifier's threshold).
     double verify_threshold = 0.0;
@@ -129,6 +132,8 @@ class CnnCornerDetector : public CornerDetector {
         .Add("tile_cells", &Options::tile_cells, "pre-filter tile size (cells)")
         .Add("border_px", &Options::border_px, "drop corners closer than this to the border (px)")
         .Add("threads", &Options::threads, "libtorch intra-op threads (process-wide; 0 = unchanged)")
+        .Add("optimize", &Options::optimize,
+             "torch::jit::optimize_for_inference at load (oneDNN kernels; false: the graph as saved)")
         .Add("verify_threshold", &Options::verify_threshold,
              "CornerVerifyNet: keep a corner iff sigmoid(logit) >= this (0: no verifier)")
         .Add("verifier_model", &Options::verifier_model,
@@ -144,7 +149,7 @@ class CnnCornerDetector : public CornerDetector {
     const std::string where = "model '" + path_.string() + "'";
     if (o_.threads > 0) at::set_num_threads(o_.threads);
     nlohmann::json meta;
-    module_ = LoadPinned(path_, o_.sha256, where, &meta);
+    module_ = LoadPinned(path_, o_.sha256, where, &meta, o_.optimize);
     if (meta.value("format", "") != "suitcap.cornerdet" || meta.value("version", 0) != 1 ||
         meta.value("cell", 0) != kCell || meta.value("margin", 0) != kMargin) {
       throw Error(where + ": signature " + meta.dump() + ", expected suitcap.cornerdet v1, cell 8, margin 6");
@@ -159,7 +164,7 @@ class CnnCornerDetector : public CornerDetector {
                                                                  : std::filesystem::path(o_.verifier_model);
       const std::string vwhere = "verifier_model '" + vp.string() + "'";
       nlohmann::json vmeta;
-      verifier_ = LoadPinned(vp, o_.verifier_sha256, vwhere, &vmeta);
+      verifier_ = LoadPinned(vp, o_.verifier_sha256, vwhere, &vmeta, o_.optimize);
       if (vmeta.value("format", "") != "suitcap.cornerverify" || vmeta.value("version", 0) != 1 ||
           vmeta.value("patch", 0) != kPatch) {
         throw Error(vwhere + ": signature " + vmeta.dump() + ", expected suitcap.cornerverify v1, patch 32");

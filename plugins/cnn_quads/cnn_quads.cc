@@ -78,10 +78,10 @@ struct LoadedModel {
 // loads it as TorchScript and checks the signature fields every quad network
 // shares: format, version, size, inner, margin.
 LoadedModel LoadModel(const std::string& option, const std::filesystem::path& path, const std::string& sha256,
-                      const std::string& format, int inner, int margin) {
+                      const std::string& format, int inner, int margin, bool optimize) {
   LoadedModel m;
   m.where = option + " '" + path.string() + "'";
-  m.module = cnn_plugin::LoadPinned(path, sha256, m.where, &m.meta);
+  m.module = cnn_plugin::LoadPinned(path, sha256, m.where, &m.meta, optimize);
   if (!m.meta.is_object()) throw Error(m.where + ": suitcap.json is not a JSON object");
   auto field = [&](const char* name) {
     if (!m.meta.contains(name)) throw Error(m.where + ": suitcap.json field '" + name + "' is missing");
@@ -141,6 +141,9 @@ class CnnQuadClassifier : public QuadClassifier {
     int batch = 512;
     // libtorch intra-op threads (process-wide setting); 0 = leave as is.
     int threads = 1;
+    // torch::jit::optimize_for_inference at load (oneDNN convolutions: RejectorNet
+    // and RecogNet 2-2.6x faster); false runs the graphs as saved.
+    bool optimize = true;
     // Rectified layout (must match candidate_quads and the models' files):
     // the paper's 64 px inner square with a 20 px margin (104 = 64 + 2 * 20).
     int rectified_inner = 64;
@@ -193,6 +196,8 @@ class CnnQuadClassifier : public QuadClassifier {
              "also return valid squares whose code was not read, with an empty code")
         .Add("batch", &Options::batch, "images per network call")
         .Add("threads", &Options::threads, "libtorch intra-op threads (process-wide; 0 = unchanged)")
+        .Add("optimize", &Options::optimize,
+             "torch::jit::optimize_for_inference at load (oneDNN kernels; false: the graphs as saved)")
         .Add("rectified_inner", &Options::rectified_inner, "rectified square (px), as candidate_quads")
         .Add("rectified_margin", &Options::rectified_margin, "rectified margin (px), as candidate_quads");
     return b;
@@ -201,14 +206,14 @@ class CnnQuadClassifier : public QuadClassifier {
   explicit CnnQuadClassifier(const Options& o) : o_(o), size_(o.rectified_inner + 2 * o.rectified_margin) {
     if (o_.threads > 0) at::set_num_threads(o_.threads);
     const std::filesystem::path dir = cnn_plugin::ShippedModelDir();
-    rejector_ =
-        LoadModel("rejector_model",
-                  o_.rejector_model.empty() ? dir / "rejector.pt" : std::filesystem::path(o_.rejector_model),
-                  o_.rejector_sha256, "suitcap.rejector", o_.rectified_inner, o_.rectified_margin);
-    recognet_ =
-        LoadModel("recognet_model",
-                  o_.recognet_model.empty() ? dir / "recognet.pt" : std::filesystem::path(o_.recognet_model),
-                  o_.recognet_sha256, "suitcap.recognet", o_.rectified_inner, o_.rectified_margin);
+    rejector_ = LoadModel(
+        "rejector_model",
+        o_.rejector_model.empty() ? dir / "rejector.pt" : std::filesystem::path(o_.rejector_model),
+        o_.rejector_sha256, "suitcap.rejector", o_.rectified_inner, o_.rectified_margin, o_.optimize);
+    recognet_ = LoadModel(
+        "recognet_model",
+        o_.recognet_model.empty() ? dir / "recognet.pt" : std::filesystem::path(o_.recognet_model),
+        o_.recognet_sha256, "suitcap.recognet", o_.rectified_inner, o_.rectified_margin, o_.optimize);
     const nlohmann::json a = recognet_.meta.value("alphabet", nlohmann::json());
     if (!a.is_string() || a.get<std::string>().empty()) {
       throw Error(recognet_.where + ": suitcap.json field 'alphabet' is " + a.dump() +

@@ -3,7 +3,7 @@
 ::
 
     python -m suitcap.bench [--scene studio|patch] [--seed S] [--camera CAM] [--repeats 5]
-                            [--threads 1,2] [--base-config configs/cnn.yaml] [--json PATH]
+                            [--threads 1,2] [--base-config configs/cnn.yaml] [--unoptimized] [--json PATH]
 
 The image: by default one frame of a ``demo``-preset studio capture (an anny actor in the suit,
 4000 x 2160, squares 16–29 px; 2 cameras rendered, the one seeing the most corners used),
@@ -137,8 +137,9 @@ def _has_threads(avail_opts, stage, plugin) -> bool:
     return "threads" in avail_opts.get((stage, plugin), ())
 
 
-def _variants(configs, avail_opts, threads, notes):
-    """[(kind, name, threads or None, config record, overrides)] for every detector and pipeline."""
+def _variants(configs, avail_opts, threads, notes, unoptimized=False):
+    """[(kind, name, threads or None, config record, overrides)] for every detector and pipeline; with
+    ``unoptimized``, the cnn plugins once more with ``optimize: false`` (the graphs as saved)."""
     out = []
     for d in DETECTORS:
         if ("corner_detector", d) not in avail_opts:
@@ -149,6 +150,8 @@ def _variants(configs, avail_opts, threads, notes):
         for t in ts:
             ov = ["run.threads=1"] + ([f"corner_detector.threads={t}"] if t is not None else [])
             out.append(("detector", d, t, rec, ov))
+            if unoptimized and "optimize" in avail_opts[("corner_detector", d)]:
+                out.append(("detector", f"{d} unoptimized", t, rec, ov + ["corner_detector.optimize=false"]))
     for d, c in PIPELINES:
         name = f"{d}+{c}"
         miss = [f"{s} {p}" for s, p in (("corner_detector", d), ("quad_classifier", c)) if (s, p) not in avail_opts]
@@ -160,6 +163,9 @@ def _variants(configs, avail_opts, threads, notes):
         for t in threads if with_t else [None]:
             ov = ["run.threads=1"] + ([f"{s}.threads={t}" for s in with_t] if t is not None else [])
             out.append(("pipeline", name, t, rec, ov))
+            opt = [s for s, p in (("corner_detector", d), ("quad_classifier", c)) if "optimize" in avail_opts[(s, p)]]
+            if unoptimized and opt:
+                out.append(("pipeline", f"{name} unoptimized", t, rec, ov + [f"{s}.optimize=false" for s in opt]))
     return out
 
 
@@ -226,6 +232,11 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=_parse_threads, default=[1, 2], help="plugin 'threads' values (default 1,2)")
     ap.add_argument("--base-config", default="configs/cnn.yaml", help="config the variants derive from")
     ap.add_argument("--no-memory", action="store_true", help="skip the per-pipeline memory probes")
+    ap.add_argument(
+        "--unoptimized",
+        action="store_true",
+        help="also time the cnn plugins with optimize: false (no optimize_for_inference), side by side",
+    )
     ap.add_argument("--json", help="also write the figures here")
     a = ap.parse_args(argv)
     stage_repeats = a.stage_repeats or max(1, (a.repeats + 1) // 2)
@@ -254,7 +265,7 @@ def main(argv=None) -> int:
         avail_opts = {(m["stage"], m["name"]): [o["name"] for o in m["options"]] for m in _core.list_plugins(dirs)}
         notes: list[str] = []
         variants, pipes = [], []
-        for v in _variants(configs, avail_opts, a.threads, notes):
+        for v in _variants(configs, avail_opts, a.threads, notes, a.unoptimized):
             try:
                 pipes.append(_core.Pipeline(v[3]["path"], v[4], dirs))
                 variants.append(v)

@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -259,25 +260,151 @@ def synthetic_code(rng: np.random.Generator, styles: list[str]):
     return rectify(img8, seen), code
 
 
-def synthetic_codes(n: int, seed: int, styles: list[str] | None = None, progress=True):
-    """n synthetic (pixels (n, 104, 104) uint8 upright, codes (n, 2) int8) in training styles."""
+# Font-pool exclusions (regular expressions on the font file's path): the held-out styles' font families are
+# added from the built-in table at run time; these are their clones, and fonts whose "letters" are symbols,
+# mathematics or decorations, or whose strokes vanish at 18-30 px.
+POOL_EXCLUDE = (
+    r"TeXGyreAdventor",  # a clone of URW Gothic (held out)
+    r"/lyx/(?!cmr10)",  # TeX math and symbol fonts
+    r"StandardSymbols|D050000L|DejaVuMath|Dingbat|Symbol",
+    r"/dustin/(?!Dustismo|dustismo|Domestic_Manners|It_wasn_t_me)",  # decorative display faces
+    r"/f500/|Blankenburg",  # display / blackletter
+    r"Hairline|Thin|ExtraLight",  # strokes below a pixel at the 4K frames' size
+)
+POOL_DIRS = ("/usr/share/fonts",)
+
+
+def _heldout_families() -> list[str]:
+    """Family prefixes of the held-out built-in styles' fonts ("URWGothic-Demi.otf" -> "URWGothic")."""
+    from suitcap.studio import glyphs
+
+    out = []
+    for name in glyphs.list_styles("heldout"):
+        st = glyphs.get_style(name)
+        if st.kind == "ttf":
+            out.append(re.split(r"[-_0-9]", Path(st.source).stem)[0] or Path(st.source).stem)
+    return out
+
+
+def font_pool(dirs=POOL_DIRS, exclude=POOL_EXCLUDE, progress=True) -> list[str]:
+    """Register every usable outline font under ``dirs`` as a training glyph style ``pool-<stem>`` and
+    return their names (sorted, so a pool is the same on two machines with the same fonts).
+
+    The fonts of the held-out built-in styles (their whole family, e.g. every URW Gothic weight), the
+    ``exclude`` patterns and fonts that fail :func:`glyphs.validate_style` (a symbol of the alphabet
+    missing or two alike) are left out. Pool styles take the handwriting-like randomisation ranges
+    (slant, jitter, wobble), the more aggressive of the built-in ones.
+    """
+    from suitcap.studio import glyphs
+
+    fams = _heldout_families()
+    pat = re.compile("|".join(list(exclude) + [re.escape(f) for f in fams])) if (exclude or fams) else None
+    files = sorted(
+        {str(f) for d in dirs for f in Path(d).rglob("*") if f.suffix.lower() in glyphs.FONT_SUFFIXES and f.is_file()}
+    )
+    names, skipped = [], 0
+    hand = glyphs.get_style("comic-neue-bold") if "comic-neue-bold" in glyphs.list_styles() else None
+    for f in files:
+        if pat is not None and pat.search(f):
+            continue
+        name = "pool-" + glyphs._stem_name(Path(f))
+        if name in names:
+            name += "-" + glyphs._stem_name(Path(f).parent)
+        ranges = {}
+        if hand is not None:
+            ranges = {k: getattr(hand, k) for k in ("height", "stroke", "slant_deg", "jitter", "rotate_deg", "wobble")}
+            ranges["bleed"] = hand.bleed
+        try:
+            style = glyphs.GlyphStyle(
+                name=name, kind="ttf", source=f, split="train", package=f"font pool: {Path(f).parent.name}", **ranges
+            )
+            glyphs.register_style(style, validate=True)
+        except (glyphs.GlyphStyleError, OSError) as e:
+            skipped += 1
+            if progress:
+                print(f"[cnn.quaddata] font pool: skipped {f}: {e}", file=sys.stderr)
+            continue
+        names.append(name)
+    if progress:
+        print(f"[cnn.quaddata] font pool: {len(names)} fonts ({skipped} unusable) under {', '.join(map(str, dirs))}; "
+              f"held-out families left out: {', '.join(fams)}", file=sys.stderr)  # fmt: skip
+    return names
+
+
+SYNTHETIC_CHUNK = 2500  # squares per seeded chunk: the same squares for any number of workers
+
+
+def _synthetic_chunk(args):
+    seed, chunk, n, styles, pool, pool_fraction, pool_dirs = args
+    from suitcap.studio import glyphs
+
+    if pool:
+        have = set(glyphs.list_styles())
+        if not all(p in have for p in pool):  # a fresh worker process: register the pool again
+            font_pool(pool_dirs, progress=False)
+    families: dict[str, list[str]] = {}  # pool fonts by folder: each family (not each weight) equally likely
+    for name in pool:
+        families.setdefault(glyphs.get_style(name).package, []).append(name)
+    fam = sorted(families)
+    rng = np.random.default_rng([seed, chunk])
+    pix = np.empty((n, SIZE, SIZE), np.uint8)
+    codes = np.empty((n, 2), np.int8)
+    for i in range(n):
+        use = families[fam[rng.integers(len(fam))]] if pool and rng.random() < pool_fraction else styles
+        pix[i], code = synthetic_code(rng, use)
+        codes[i] = _code_index(code)
+    return pix, codes
+
+
+def synthetic_codes(
+    n: int,
+    seed: int,
+    styles: list[str] | None = None,
+    progress=True,
+    pool: list[str] | None = None,
+    pool_fraction: float = 0.5,
+    workers: int = 1,
+    pool_dirs=POOL_DIRS,
+):
+    """n synthetic (pixels (n, 104, 104) uint8 upright, codes (n, 2) int8) in training styles; with
+    ``pool`` (style names from :func:`font_pool`), ``pool_fraction`` of them in a pool font instead.
+    Made in seeded chunks of SYNTHETIC_CHUNK, so ``workers`` processes give the same squares as one."""
     from suitcap.studio import glyphs
 
     styles = styles or glyphs.list_styles("train")
-    rng = np.random.default_rng(seed)
+    styles = [s for s in styles if not s.startswith("pool-")]
+    chunks = [(seed, k, min(SYNTHETIC_CHUNK, n - s), styles, pool or [], pool_fraction, tuple(pool_dirs))
+              for k, s in enumerate(range(0, n, SYNTHETIC_CHUNK))]  # fmt: skip
     pix = np.empty((n, SIZE, SIZE), np.uint8)
     codes = np.empty((n, 2), np.int8)
     t0 = time.time()
-    for i in range(n):
-        pix[i], code = synthetic_code(rng, styles)
-        codes[i] = _code_index(code)
-        if progress and (i + 1) % 5000 == 0:
+    if workers > 1:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(workers) as p:
+            it = p.imap(_synthetic_chunk, chunks)
+            results = _collect(it, chunks, pix, codes, t0, n, progress)
+    else:
+        results = _collect(map(_synthetic_chunk, chunks), chunks, pix, codes, t0, n, progress)
+    del results
+    return pix, codes
+
+
+def _collect(it, chunks, pix, codes, t0, n, progress):
+    done = 0
+    for (_, k, m, *_), (p, c) in zip(chunks, it, strict=True):
+        pix[k * SYNTHETIC_CHUNK : k * SYNTHETIC_CHUNK + m] = p
+        codes[k * SYNTHETIC_CHUNK : k * SYNTHETIC_CHUNK + m] = c
+        done += m
+        if progress:
             el = time.time() - t0
             print(
-                f"[cnn.quaddata] synthetic {i + 1}/{n}, {el:.0f} s, ETA {el / (i + 1) * (n - i - 1):.0f} s",
+                f"[cnn.quaddata] synthetic {done}/{n}, {el:.0f} s, ETA {el / done * (n - done):.0f} s",
                 file=sys.stderr,
+                flush=True,
             )
-    return pix, codes
+    return done
 
 
 def main(argv=None) -> int:
@@ -297,6 +424,16 @@ def main(argv=None) -> int:
     s.add_argument("--n", type=int, default=40000)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="npz file")
+    s.add_argument(
+        "--font-pool",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="also draw squares in every usable font under DIR (repeatable; the held-out styles' families and "
+        "symbol / display fonts are left out, see POOL_EXCLUDE)",
+    )
+    s.add_argument("--pool-fraction", type=float, default=0.5, help="share of squares in a pool font (default 0.5)")
+    s.add_argument("--workers", type=int, default=1, help="processes (the squares do not depend on it)")
     a = ap.parse_args(argv)
     if a.cmd == "generate":
         from .train_cornerdet import parse_annotation_args
@@ -306,11 +443,19 @@ def main(argv=None) -> int:
         ann = parse_annotation_args(a.annotations)
         print(json.dumps(generate(Path(a.data) if a.data else None, Path(a.out), annotations=ann), indent=1))
     else:
-        pix, codes = synthetic_codes(a.n, a.seed)
+        if not 0.0 <= a.pool_fraction <= 1.0:
+            ap.error(f"--pool-fraction must lie in [0, 1], got {a.pool_fraction}")
+        pool = font_pool(a.font_pool) if a.font_pool else None
+        if a.font_pool and not pool:
+            ap.error(f"--font-pool {' '.join(a.font_pool)}: no usable font found")
+        pix, codes = synthetic_codes(
+            a.n, a.seed, pool=pool, pool_fraction=a.pool_fraction, workers=a.workers, pool_dirs=a.font_pool or POOL_DIRS
+        )
         out = Path(a.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(out.name + ".tmp.npz")
-        np.savez_compressed(tmp, pixels=pix, code=codes)
+        info = {"n": a.n, "seed": a.seed, "pool_fraction": a.pool_fraction if pool else 0.0, "pool": pool or []}
+        np.savez_compressed(tmp, pixels=pix, code=codes, meta=json.dumps(info))
         tmp.replace(out)
         print(f"{a.n} synthetic squares -> {out}")
     return 0

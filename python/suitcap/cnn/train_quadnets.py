@@ -255,12 +255,14 @@ def train(
     synthetic: Path | None,
     device: str = "cpu",
     augment: bool = True,
+    real_fraction: float | None = None,
 ) -> dict:
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
     rng = np.random.default_rng(seed)
     tr, va = load_split(quads, "train"), load_split(quads, "val")
     te = load_split(quads, "test") if (Path(quads) / "quads-test.npz").is_file() else None
+    draw_p = None
     if net == "rejector":
         model = qn.RejectorNet()
         train_idx = np.flatnonzero(tr["label"] != -2)
@@ -273,6 +275,9 @@ def train(
             z = np.load(synthetic)
             pix, codes = np.concatenate([pix, z["pixels"]]), np.concatenate([codes, z["code"]])
         train_idx = np.arange(len(codes))
+        draw_p = None  # uniform over real + synthetic squares, or real ones with probability real_fraction
+        if real_fraction is not None and 0 < n_real < len(codes):
+            draw_p = np.where(train_idx < n_real, real_fraction / n_real, (1 - real_fraction) / (len(codes) - n_real))
         va_pix, va_codes = upright(va)
         negatives = tr["pixels"][tr["label"] == -1]
     model.to(device)
@@ -295,7 +300,11 @@ def train(
     losses = []
     for step in range(start, steps):
         model.train()
-        idx = rng.choice(train_idx, batch)
+        idx = (
+            rng.choice(train_idx, batch)
+            if net == "rejector" or draw_p is None
+            else rng.choice(train_idx, batch, p=draw_p)
+        )
         if net == "rejector":
             x, y = rejector_batch(rng, tr, idx, augment, syn_pix)
             loss = bce(model(x.to(device)), y.to(device))
@@ -359,6 +368,13 @@ def train(
     else:
         info["data"]["real_positives"] = int(n_real)
         info["data"]["synthetic"] = int(len(codes) - n_real)
+        info["data"]["real_fraction"] = real_fraction
+        if synthetic is not None and "meta" in np.load(synthetic).files:
+            sm = json.loads(str(np.load(synthetic)["meta"]))
+            info["data"]["synthetic_pool"] = {
+                "fonts": len(sm.get("pool", [])),
+                "fraction": sm.get("pool_fraction", 0.0),
+            }
         tp, tc = upright(te) if te else (None, None)
         info["metrics"] = {"val": recognet_metrics(model, va_pix, va_codes)} | (
             {"test": recognet_metrics(model, tp, tc)} if te else {}
@@ -377,6 +393,21 @@ def train(
 
 def _row(split: str, m: dict, keys) -> str:
     return f"| {split} | " + " | ".join(f"{m[k]:.5f}" if isinstance(m[k], float) else str(m[k]) for k in keys) + " |"
+
+
+def _synthetic_text(d: dict) -> str:
+    if not d.get("synthetic"):
+        return ""
+    text = f"; {d['synthetic']} synthetic squares in the training glyph styles"
+    pool = d.get("synthetic_pool") or {}
+    if pool.get("fonts"):
+        text += (
+            f", {100 * pool['fraction']:.0f} % of them in one of {pool['fonts']} other installed fonts "
+            "(`quaddata synthetic --font-pool`; the held-out styles' families left out)"
+        )
+    if d.get("real_fraction") is not None:
+        text += f"; studio squares drawn with probability {d['real_fraction']}"
+    return text
 
 
 def model_card(out: Path) -> str:
@@ -406,7 +437,7 @@ def model_card(out: Path) -> str:
             "- data: candidate quads of the studio captures "
             + ", ".join(c["name"] for c in d["train"]["captures"])
             + f" (counts {d['train']['counts']})"
-            + (f"; {d['synthetic']} synthetic squares in the training glyph styles" if d.get("synthetic") else ""),
+            + _synthetic_text(d),
             "- validation: " + ", ".join(c["name"] for c in d["val"]["captures"]),
             "- held out from training: the test actors, the motion `yoga` and the glyph styles `heldout` "
             "(urw-gothic-demi, rufscript)",
@@ -442,6 +473,12 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument(
+        "--real-fraction",
+        type=float,
+        help="RecogNet: draw the studio's squares with this probability, the synthetic ones otherwise "
+        "(default: uniformly over both)",
+    )
     a = ap.parse_args(argv)
     if a.net == "card":
         print(model_card(a.out))
@@ -449,8 +486,9 @@ def main(argv=None) -> int:
     if a.quads is None:
         ap.error("--quads is required to train")
     info = train(
-        a.net, a.quads, a.out, a.work, a.steps, a.seed, a.batch, a.lr, a.threads, a.resume, a.synthetic, a.device
-    )
+        a.net, a.quads, a.out, a.work, a.steps, a.seed, a.batch, a.lr, a.threads, a.resume, a.synthetic, a.device,
+        real_fraction=a.real_fraction,
+    )  # fmt: skip
     print(json.dumps(info["metrics"], indent=1))
     print(f"{a.out / info['file']}  sha256 {info['sha256']}  ({info['seconds']:.0f} s)")
     return 0
