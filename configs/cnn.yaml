@@ -22,7 +22,7 @@ quad_classifier:
   plugin: cnn
   # rejector_model / recognet_model: "" are the shipped models/quadnets/*.pt (lib/suitcap/models/).
   rejector_sha256: 58448b5d88751f1b27a509d867bb695914b790b0f133f7a3933548b4f032ac67  # models/quadnets/rejector.json
-  recognet_sha256: a15b447fc907aaa3f6a21ab9f17f92f180c5af94b87f8bbf3e34179a8a19eadc  # models/quadnets/recognet.json
+  recognet_sha256: 2eb19bbb0c5da8610d0b83bce5182f49eb064672c7d58b0bea8b15df39f097a5  # models/quadnets/recognet.json
   min_upright: 0.5
   max_other: 0.5
   half_turn: true
@@ -42,6 +42,10 @@ labeling:
   infer_unread: true
   min_support: 1
   require_two_quads: false
+  # A quad whose image is far from a parallelogram (|c0 + c2 - c1 - c3| > 0.25 of its mean side; 99.8 % of the
+  # correct ones are below) has a corner in the wrong place, most often a false corner where an occluding contour
+  # cuts the square: the labels only that quad gave are dropped (docs/cnn.md "Labeling by topology").
+  max_skew: 0.25
 triangulator:
   plugin: ransac
 inpainter:

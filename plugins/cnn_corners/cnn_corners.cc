@@ -26,6 +26,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -180,17 +181,18 @@ class CnnCornerDetector : public CornerDetector {
     const int h = image.rows, w = image.cols;
     if (h < 1 || w < 1) return {};
     const int ch = (h + kCell - 1) / kCell, cw = (w + kCell - 1) / kCell;
-    cv::Mat grey;
-    image.convertTo(grey, CV_32F, 1.0 / 255.0);
     // Padded as suitcap.cnn.cornerdet.pad_image, plus room for the refinement
-    // re-crops and whole tiles.
+    // re-crops and whole tiles. Padded in the input's own type, then converted
+    // once, into buffers kept between calls (fresh 36 MB buffers a 4K frame
+    // cost ~25 ms of page faults).
     const int t = o_.tile_cells;
     const int th = (ch + t - 1) / t, tw = (cw + t - 1) / t;
-    const int extra = 16;
+    constexpr int extra = 16;
     const int pad_b = std::max(kMargin + ch * kCell - h, th * t * kCell + 12 - kMargin - h) + extra;
     const int pad_r = std::max(kMargin + cw * kCell - w, tw * t * kCell + 12 - kMargin - w) + extra;
-    cv::Mat big;
-    cv::copyMakeBorder(grey, big, kMargin + extra, pad_b, kMargin + extra, pad_r, cv::BORDER_REPLICATE);
+    cv::copyMakeBorder(image, big_in_, kMargin + extra, pad_b, kMargin + extra, pad_r, cv::BORDER_REPLICATE);
+    big_in_.convertTo(big_, CV_32F, 1.0 / 255.0);
+    const cv::Mat& big = big_;
     const torch::Tensor all = torch::from_blob(big.data, {1, 1, big.rows, big.cols}, torch::kFloat32);
     // The padded image of the Python code: rows [extra, extra + 8 ch + 12).
     const torch::Tensor padded =
@@ -226,9 +228,14 @@ class CnnCornerDetector : public CornerDetector {
         }
       }
     } else {
-      auto [lg, of] = Run(padded.contiguous());
-      logits.slice(0, 0, ch).slice(1, 0, cw).copy_(lg[0][0]);
-      offsets.slice(1, 0, ch).slice(2, 0, cw).copy_(of[0]);
+      // The whole buffer through the network, no copy of the padded window: it
+      // starts extra = 2 cells before it, so padded cell (i, j) is cell
+      // (i + 2, j + 2) here (the same 20x20 window).
+      static_assert(extra % kCell == 0);
+      constexpr int e = extra / kCell;
+      auto [lg, of] = Run(all);
+      logits.slice(0, 0, ch).slice(1, 0, cw).copy_(lg[0][0].slice(0, e, e + ch).slice(1, e, e + cw));
+      offsets.slice(1, 0, ch).slice(2, 0, cw).copy_(of[0].slice(1, e, e + ch).slice(2, e, e + cw));
     }
     logits = logits.slice(0, 0, ch).slice(1, 0, cw).contiguous();
     offsets = offsets.slice(1, 0, ch).slice(2, 0, cw).contiguous();
@@ -309,19 +316,27 @@ class CnnCornerDetector : public CornerDetector {
     // in {2, 3, 4, 5} twice (docs/cnn.md "Post-processing").
     static const int kShift[8][2] = {{2, 2}, {3, 4}, {4, 5}, {5, 3}, {2, 4}, {3, 2}, {4, 3}, {5, 5}};
     constexpr int kCrops = 8;
-    std::vector<torch::Tensor> crops;
+    // The crops are copied row by row into one batch: thousands of tensor
+    // slices + torch::stack cost ~25 ms a 4K frame, the copies ~1 ms.
+    const int64_t n = static_cast<int64_t>(dets->size()) * kCrops;
+    torch::Tensor batch = torch::empty({n, 1, kWindow, kWindow});
+    float* dst = batch.data_ptr<float>();
+    const float* src = all.data_ptr<float>();
+    const int64_t stride = all.size(3);
     std::vector<std::pair<double, double>> origin;
+    origin.reserve(n);
     for (const D& d : *dets) {
       const int rx = static_cast<int>(std::nearbyint(d.x)), ry = static_cast<int>(std::nearbyint(d.y));
       for (const auto& [a, b] : kShift) {
         const int x0 = std::clamp(rx - kMargin - a, -kMargin - extra, w + extra - kWindow);
         const int y0 = std::clamp(ry - kMargin - b, -kMargin - extra, h + extra - kWindow);
         const int64_t py = y0 + kMargin + extra, px = x0 + kMargin + extra;
-        crops.push_back(all[0].slice(1, py, py + kWindow).slice(2, px, px + kWindow));
+        for (int r = 0; r < kWindow; ++r, dst += kWindow)
+          std::memcpy(dst, src + (py + r) * stride + px, kWindow * sizeof(float));
         origin.emplace_back(x0 + kMargin - 0.5, y0 + kMargin - 0.5);
       }
     }
-    auto [lg, of] = Run(torch::stack(crops));
+    auto [lg, of] = Run(batch);
     auto L = lg.accessor<float, 4>();
     auto O = of.accessor<float, 4>();
     for (size_t k = 0; k < dets->size(); ++k) {
@@ -348,19 +363,22 @@ class CnnCornerDetector : public CornerDetector {
   std::vector<Corner> Verify(const torch::Tensor& all, int extra, int h, int w,
                              const std::vector<Corner>& in) {
     const int pad = kMargin + extra;
-    std::vector<torch::Tensor> crops;
     std::vector<size_t> which;  // the corners verified
-    for (size_t k = 0; k < in.size(); ++k) {
+    for (size_t k = 0; k < in.size(); ++k)
+      if (in[k].score < o_.verify_below) which.push_back(k);
+    if (which.empty()) return in;
+    torch::Tensor batch = torch::empty({static_cast<int64_t>(which.size()), 1, kPatch, kPatch});
+    float* dst = batch.data_ptr<float>();
+    const float* src = all.data_ptr<float>();
+    const int64_t stride = all.size(3);
+    for (size_t k : which) {
       const Corner& c = in[k];
-      if (!(c.score < o_.verify_below)) continue;
-      which.push_back(k);
       const int cx = std::clamp(static_cast<int>(std::floor(c.x + 0.5)), -2, w + 1) + pad;
       const int cy = std::clamp(static_cast<int>(std::floor(c.y + 0.5)), -2, h + 1) + pad;
-      crops.push_back(
-          all[0].slice(1, cy - kPatch / 2, cy + kPatch / 2).slice(2, cx - kPatch / 2, cx + kPatch / 2));
+      for (int r = 0; r < kPatch; ++r, dst += kPatch)
+        std::memcpy(dst, src + (cy - kPatch / 2 + r) * stride + (cx - kPatch / 2), kPatch * sizeof(float));
     }
-    if (crops.empty()) return in;
-    const torch::Tensor logits = verifier_->forward({torch::stack(crops)}).toTensor().contiguous();
+    const torch::Tensor logits = verifier_->forward({batch}).toTensor().contiguous();
     auto L = logits.accessor<float, 1>();
     const double thr = std::log(o_.verify_threshold / (1 - o_.verify_threshold));
     std::vector<char> drop(in.size(), 0);
@@ -375,6 +393,7 @@ class CnnCornerDetector : public CornerDetector {
   std::filesystem::path path_;
   torch::jit::Module module_;
   std::optional<torch::jit::Module> verifier_;
+  cv::Mat big_in_, big_;  // the padded frame (input type, float), reused between calls
 };
 
 }  // namespace

@@ -455,6 +455,7 @@ def main(argv=None) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(out.name + ".tmp.npz")
         info = {"n": a.n, "seed": a.seed, "pool_fraction": a.pool_fraction if pool else 0.0, "pool": pool or []}
+        info["command"] = "python -m suitcap.cnn.quaddata " + " ".join(sys.argv[1:] if argv is None else argv)
         np.savez_compressed(tmp, pixels=pix, code=codes, meta=json.dumps(info))
         tmp.replace(out)
         print(f"{a.n} synthetic squares -> {out}")

@@ -82,22 +82,24 @@ class RejectorNet(nn.Module):
 
 class RecogNet(nn.Module):
     """The central 80² of the upright image (the square and 8 px around it) averaged to 40², three
-    conv blocks (40² → 20² → 10² → 5²), then two 25-way heads (first, second character).
+    conv blocks (40² → 20² → 10² → 5²), one more 3×3 conv at 5², then two 25-way heads (first,
+    second character). ~15 M multiply-adds per square.
 
     Trained to read upright codes and to be unsure (uniform output) on anything else — a square
     turned by 90°, 180° or 270°, or an invalid candidate — so a wrong orientation from RejectorNet
     gets a low code confidence and is rejected instead of mislabeling four corners.
     """
 
-    def __init__(self, channels=(24, 48, 64), hidden=192, dropout=0.2, n_classes=25):
+    def __init__(self, channels=(32, 64, 96, 128), hidden=256, dropout=0.2, n_classes=25):
         super().__init__()
-        c1, c2, c3 = channels
+        c1, c2, c3, c4 = channels
         self.channels, self.hidden, self.n_classes = tuple(channels), hidden, n_classes
         self.crop = 12  # pixels cut off each side of the 104² input
         self.pre = _Normalise()
-        self.features = nn.Sequential(*_block(1, c1), *_block(c1, c2), *_block(c2, c3))
+        tail = [nn.Conv2d(c3, c4, 3, padding=1, bias=False), nn.BatchNorm2d(c4), nn.ReLU(inplace=True)]
+        self.features = nn.Sequential(*_block(1, c1), *_block(c1, c2), *_block(c2, c3), *tail)
         self.trunk = nn.Sequential(
-            nn.Flatten(), nn.Dropout(dropout), nn.Linear(c3 * 25, hidden), nn.ReLU(inplace=True), nn.Dropout(dropout)
+            nn.Flatten(), nn.Dropout(dropout), nn.Linear(c4 * 25, hidden), nn.ReLU(inplace=True), nn.Dropout(dropout)
         )
         self.heads = nn.Linear(hidden, 2 * n_classes)
 

@@ -407,6 +407,8 @@ def _synthetic_text(d: dict) -> str:
         )
     if d.get("real_fraction") is not None:
         text += f"; studio squares drawn with probability {d['real_fraction']}"
+    if pool.get("command"):
+        text += f"\n- synthetic squares made by `{pool['command']}`"
     return text
 
 
