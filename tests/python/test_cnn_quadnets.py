@@ -257,7 +257,8 @@ def test_shipped_models_cpp_equals_python(heldout_capture):
 
 # Bounds measured on this scene with the shipped models and configs/cnn.yaml (docs/cnn.md, "Labeling by
 # topology"); not loosened later. Before the topology labeling: 0.324 labeled (419 / 1292), 0 wrong.
-HELDOUT_MIN_LABELED_FRACTION = 0.75  # measured 0.784 (1013 / 1292)
+# Session 9 (RecogNet v2, labeling.max_skew 0.25): measured 0.786 (1015 / 1292); the bound rose from 0.75.
+HELDOUT_MIN_LABELED_FRACTION = 0.77  # measured 0.786 (1015 / 1292); session 8's models 0.781 (1009 / 1292)
 HELDOUT_MAX_WRONG_IDS = 0  # labels naming a suit corner that is not there: measured 0
 HELDOUT_MAX_WRONG_LABELS = 1  # the scorer's count, mislocated ones included: measured 1 (2.1 px off, at a fold)
 
