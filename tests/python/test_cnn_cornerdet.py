@@ -155,10 +155,10 @@ def _core_and_cnn_plugin_dirs():
     return core, dirs
 
 
-@pytest.mark.parametrize("verify", [False, True])
-def test_cpp_plugin_matches_python(heldout_capture, verify):
+@pytest.mark.parametrize("verify,optimize", [(False, True), (True, True), (True, False)])
+def test_cpp_plugin_matches_python(heldout_capture, verify, optimize):
     """The libtorch plugin `cnn` and suitcap.cnn.cornerdet.detect agree to 1e-4 px on a studio image, without and
-    with the shipped verifier."""
+    with the shipped verifier, with the graphs through optimize_for_inference (the default) and as saved."""
     import suitcap
     from suitcap.cnn import verifier as vf
 
@@ -173,6 +173,7 @@ def test_cpp_plugin_matches_python(heldout_capture, verify):
         f"corner_detector.verify_threshold={thr!r}",
         f"corner_detector.verifier_model={os.path.abspath(VERIFIER)}",
         f"corner_detector.verifier_sha256={vmeta['sha256']}",
+        f"corner_detector.optimize={str(optimize).lower()}",
     ]
     pipe = core.Pipeline(cfg, over, dirs[:1] + list(suitcap.plugin_dirs()))
     model = cd.load(SHIPPED)

@@ -204,14 +204,14 @@ def _config_classify_options():
     return quadnets.ClassifyOptions(**{k: v for k, v in cfg.items() if k in names})
 
 
-def _shipped():
+def _shipped(overrides=()):
     if not os.path.isfile(os.path.join(SHIPPED, "rejector.pt")):
         pytest.skip("no shipped quad classifier models")
     import suitcap
 
     core = suitcap.core()
     try:
-        pipe = core.Pipeline(os.path.join(ROOT, "configs", "cnn.yaml"), [], list(suitcap.plugin_dirs()))
+        pipe = core.Pipeline(os.path.join(ROOT, "configs", "cnn.yaml"), list(overrides), list(suitcap.plugin_dirs()))
     except RuntimeError as e:  # built without torch
         pytest.skip(f"the cnn plugins are not built: {e}")
     return core, pipe
@@ -238,9 +238,11 @@ def _images(cap):
             yield cam, f, grey, truth
 
 
-def test_shipped_models_cpp_equals_python(heldout_capture):
-    """The plugin on real candidates equals quadnets.classify with the shipped files (1e-4)."""
-    core, pipe = _shipped()
+@pytest.mark.parametrize("optimize", [True, False])
+def test_shipped_models_cpp_equals_python(heldout_capture, optimize):
+    """The plugin on real candidates equals quadnets.classify with the shipped files (1e-4), with the graphs
+    through optimize_for_inference (the default) and as saved."""
+    core, pipe = _shipped([f"quad_classifier.optimize={str(optimize).lower()}"])
     rej = quadnets.load(os.path.join(SHIPPED, "rejector.pt"), quadnets.REJECTOR_FORMAT)
     rec = quadnets.load(os.path.join(SHIPPED, "recognet.pt"), quadnets.RECOGNET_FORMAT)
     n = 0
