@@ -47,8 +47,8 @@ inline std::filesystem::path ShippedModelDir() {
 // loads it as TorchScript in eval mode with its suitcap.json signature
 // (parsed into `meta`); every error starts with `where`. With `optimize`, the
 // graph then goes through torch::jit::optimize_for_inference (the C++ side of
-// torch.jit.optimize_for_inference): convolutions run on oneDNN kernels, 2-2.6x
-// faster for the quad networks on 2 CPU cores (docs/cnn.md), outputs within 2e-5.
+// torch.jit.optimize_for_inference): convolutions run on oneDNN kernels, 2.4-2.6x
+// faster for the quad networks at 1 thread (docs/cnn.md), outputs within 2e-5.
 inline torch::jit::Module LoadPinned(const std::filesystem::path& path, const std::string& sha256,
                                      const std::string& where, nlohmann::json* meta, bool optimize = false) {
   std::ifstream f(path, std::ios::binary);

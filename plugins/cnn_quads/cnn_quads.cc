@@ -142,7 +142,7 @@ class CnnQuadClassifier : public QuadClassifier {
     // libtorch intra-op threads (process-wide setting); 0 = leave as is.
     int threads = 1;
     // torch::jit::optimize_for_inference at load (oneDNN convolutions: RejectorNet
-    // and RecogNet 2-2.6x faster); false runs the graphs as saved.
+    // 2.6x, RecogNet 2.4x faster at 1 thread); false runs the graphs as saved.
     bool optimize = true;
     // Rectified layout (must match candidate_quads and the models' files):
     // the paper's 64 px inner square with a 20 px margin (104 = 64 + 2 * 20).
