@@ -498,7 +498,6 @@ TEST(LabelingOptions, CheckAndBinder) {
   EXPECT_EQ(d[6].default_value, "0");
 }
 
-}  // namespace
 // Detections at their grid positions (20 px squares), numbered as above.
 std::vector<Corner> GridCorners() {
   //                    det 0     1         2        3         4         5       6
@@ -541,4 +540,5 @@ TEST(Labeling, MaxSkewDropsTheLabelsOnlyASkewedQuadGave) {
   EXPECT_NE(err.find("max_skew"), std::string::npos);
 }
 
+}  // namespace
 }  // namespace suitcap

@@ -279,6 +279,16 @@ class CnnCornerDetector : public CornerDetector {
     return {out->elements()[0].toTensor(), out->elements()[1].toTensor()};
   }
 
+  // The size x size window at (row, col) of the contiguous [1, 1, H, W] image
+  // `all`, row by row into dst: thousands of tensor slices + torch::stack cost
+  // ~25 ms a 4K frame, the copies ~1 ms. The caller keeps the window inside.
+  static void CopyCrop(const torch::Tensor& all, int64_t row, int64_t col, int size, float* dst) {
+    const float* src = all.data_ptr<float>();
+    const int64_t stride = all.size(3);
+    for (int r = 0; r < size; ++r)
+      std::memcpy(dst + r * size, src + (row + r) * stride + col, size * sizeof(float));
+  }
+
   // Strongest first (stable for ties); drop any closer than cluster_px to a
   // kept one. Returns the kept ones in their original order.
   template <class D>
@@ -316,13 +326,10 @@ class CnnCornerDetector : public CornerDetector {
     // in {2, 3, 4, 5} twice (docs/cnn.md "Post-processing").
     static const int kShift[8][2] = {{2, 2}, {3, 4}, {4, 5}, {5, 3}, {2, 4}, {3, 2}, {4, 3}, {5, 5}};
     constexpr int kCrops = 8;
-    // The crops are copied row by row into one batch: thousands of tensor
-    // slices + torch::stack cost ~25 ms a 4K frame, the copies ~1 ms.
+    // The crops are copied into one batch (CopyCrop).
     const int64_t n = static_cast<int64_t>(dets->size()) * kCrops;
     torch::Tensor batch = torch::empty({n, 1, kWindow, kWindow});
     float* dst = batch.data_ptr<float>();
-    const float* src = all.data_ptr<float>();
-    const int64_t stride = all.size(3);
     std::vector<std::pair<double, double>> origin;
     origin.reserve(n);
     for (const D& d : *dets) {
@@ -331,8 +338,8 @@ class CnnCornerDetector : public CornerDetector {
         const int x0 = std::clamp(rx - kMargin - a, -kMargin - extra, w + extra - kWindow);
         const int y0 = std::clamp(ry - kMargin - b, -kMargin - extra, h + extra - kWindow);
         const int64_t py = y0 + kMargin + extra, px = x0 + kMargin + extra;
-        for (int r = 0; r < kWindow; ++r, dst += kWindow)
-          std::memcpy(dst, src + (py + r) * stride + px, kWindow * sizeof(float));
+        CopyCrop(all, py, px, kWindow, dst);
+        dst += kWindow * kWindow;
         origin.emplace_back(x0 + kMargin - 0.5, y0 + kMargin - 0.5);
       }
     }
@@ -369,14 +376,12 @@ class CnnCornerDetector : public CornerDetector {
     if (which.empty()) return in;
     torch::Tensor batch = torch::empty({static_cast<int64_t>(which.size()), 1, kPatch, kPatch});
     float* dst = batch.data_ptr<float>();
-    const float* src = all.data_ptr<float>();
-    const int64_t stride = all.size(3);
     for (size_t k : which) {
       const Corner& c = in[k];
       const int cx = std::clamp(static_cast<int>(std::floor(c.x + 0.5)), -2, w + 1) + pad;
       const int cy = std::clamp(static_cast<int>(std::floor(c.y + 0.5)), -2, h + 1) + pad;
-      for (int r = 0; r < kPatch; ++r, dst += kPatch)
-        std::memcpy(dst, src + (cy - kPatch / 2 + r) * stride + (cx - kPatch / 2), kPatch * sizeof(float));
+      CopyCrop(all, cy - kPatch / 2, cx - kPatch / 2, kPatch, dst);
+      dst += kPatch * kPatch;
     }
     const torch::Tensor logits = verifier_->forward({batch}).toTensor().contiguous();
     auto L = logits.accessor<float, 1>();

@@ -303,20 +303,20 @@ def font_pool(dirs=POOL_DIRS, exclude=POOL_EXCLUDE, progress=True) -> list[str]:
         {str(f) for d in dirs for f in Path(d).rglob("*") if f.suffix.lower() in glyphs.FONT_SUFFIXES and f.is_file()}
     )
     names, skipped = [], 0
-    hand = glyphs.get_style("comic-neue-bold") if "comic-neue-bold" in glyphs.list_styles() else None
     for f in files:
         if pat is not None and pat.search(f):
             continue
         name = "pool-" + glyphs._stem_name(Path(f))
         if name in names:
             name += "-" + glyphs._stem_name(Path(f).parent)
-        ranges = {}
-        if hand is not None:
-            ranges = {k: getattr(hand, k) for k in ("height", "stroke", "slant_deg", "jitter", "rotate_deg", "wobble")}
-            ranges["bleed"] = hand.bleed
         try:
             style = glyphs.GlyphStyle(
-                name=name, kind="ttf", source=f, split="train", package=f"font pool: {Path(f).parent.name}", **ranges
+                name=name,
+                kind="ttf",
+                source=f,
+                split="train",
+                package=f"font pool: {Path(f).parent.name}",
+                **glyphs._HAND,
             )
             glyphs.register_style(style, validate=True)
         except (glyphs.GlyphStyleError, OSError) as e:
@@ -381,17 +381,14 @@ def synthetic_codes(
     if workers > 1:
         import multiprocessing as mp
 
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers) as p:
-            it = p.imap(_synthetic_chunk, chunks)
-            results = _collect(it, chunks, pix, codes, t0, n, progress)
+        with mp.get_context("spawn").Pool(workers) as p:
+            _collect(p.imap(_synthetic_chunk, chunks), chunks, pix, codes, t0, n, progress)
     else:
-        results = _collect(map(_synthetic_chunk, chunks), chunks, pix, codes, t0, n, progress)
-    del results
+        _collect(map(_synthetic_chunk, chunks), chunks, pix, codes, t0, n, progress)
     return pix, codes
 
 
-def _collect(it, chunks, pix, codes, t0, n, progress):
+def _collect(it, chunks, pix, codes, t0, n, progress) -> None:
     done = 0
     for (_, k, m, *_), (p, c) in zip(chunks, it, strict=True):
         pix[k * SYNTHETIC_CHUNK : k * SYNTHETIC_CHUNK + m] = p
@@ -404,7 +401,6 @@ def _collect(it, chunks, pix, codes, t0, n, progress):
                 file=sys.stderr,
                 flush=True,
             )
-    return done
 
 
 def main(argv=None) -> int:

@@ -262,7 +262,7 @@ def train(
     rng = np.random.default_rng(seed)
     tr, va = load_split(quads, "train"), load_split(quads, "val")
     te = load_split(quads, "test") if (Path(quads) / "quads-test.npz").is_file() else None
-    draw_p = None
+    draw_p = None  # RecogNet: uniform over real + synthetic squares, or real ones with probability real_fraction
     if net == "rejector":
         model = qn.RejectorNet()
         train_idx = np.flatnonzero(tr["label"] != -2)
@@ -275,7 +275,6 @@ def train(
             z = np.load(synthetic)
             pix, codes = np.concatenate([pix, z["pixels"]]), np.concatenate([codes, z["code"]])
         train_idx = np.arange(len(codes))
-        draw_p = None  # uniform over real + synthetic squares, or real ones with probability real_fraction
         if real_fraction is not None and 0 < n_real < len(codes):
             draw_p = np.where(train_idx < n_real, real_fraction / n_real, (1 - real_fraction) / (len(codes) - n_real))
         va_pix, va_codes = upright(va)
@@ -300,11 +299,7 @@ def train(
     losses = []
     for step in range(start, steps):
         model.train()
-        idx = (
-            rng.choice(train_idx, batch)
-            if net == "rejector" or draw_p is None
-            else rng.choice(train_idx, batch, p=draw_p)
-        )
+        idx = rng.choice(train_idx, batch) if draw_p is None else rng.choice(train_idx, batch, p=draw_p)
         if net == "rejector":
             x, y = rejector_batch(rng, tr, idx, augment, syn_pix)
             loss = bce(model(x.to(device)), y.to(device))
@@ -369,11 +364,12 @@ def train(
         info["data"]["real_positives"] = int(n_real)
         info["data"]["synthetic"] = int(len(codes) - n_real)
         info["data"]["real_fraction"] = real_fraction
-        if synthetic is not None and "meta" in np.load(synthetic).files:
-            sm = json.loads(str(np.load(synthetic)["meta"]))
+        if synthetic is not None and "meta" in z.files:
+            sm = json.loads(str(z["meta"]))
             info["data"]["synthetic_pool"] = {
                 "fonts": len(sm.get("pool", [])),
                 "fraction": sm.get("pool_fraction", 0.0),
+                "command": sm.get("command", ""),
             }
         tp, tc = upright(te) if te else (None, None)
         info["metrics"] = {"val": recognet_metrics(model, va_pix, va_codes)} | (
