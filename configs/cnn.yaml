@@ -6,15 +6,15 @@ corner_detector:
   plugin: cnn
   # model: "" is the shipped models/cornerdet/cornerdet.pt (installed as lib/suitcap/models/cornerdet.pt);
   # an absolute path or one relative to the working directory selects another file.
-  sha256: 8a546ab52ad15f1854d8243a835cfc75f013c25eb170a392007eeb01fe5fe199  # models/cornerdet/model.json
-  threshold: 0.3
+  sha256: d74c25ebaddb7ec0fa313d68d57d0a4634410afe33c384200351759e5509d978  # models/cornerdet/model.json
+  threshold: 0.2
   refine: true
   threads: 1
   # CornerVerifyNet, a second look at the corners CornerdetNet scores below verify_below (docs/cnn.md "Verifier"):
   # the shipped models/cornerdet/cornerverify.pt (lib/suitcap/models/cornerverify.pt) at its threshold, which keeps
-  # 99.9 % of the validation captures' true corners. verify_threshold: 0 turns it off.
-  verify_threshold: 0.0775032714009285  # models/cornerdet/cornerverify.json
-  verifier_sha256: 1a060887b546309773adc3e0cb26716458bf3b935c5b1a92856bb08561d8373b
+  # 99.5 % of the validation captures' positives. verify_threshold: 0 turns it off.
+  verify_threshold: 0.1861177235841751  # models/cornerdet/cornerverify.json
+  verifier_sha256: 20fa62affe51c8fb7f04e943788b49671c2a33eb3b0b62cfbb5c414b1502be7f
   verify_below: 0.95
 candidate_quads:
   max_edge_px: 60

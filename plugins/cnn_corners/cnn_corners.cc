@@ -65,7 +65,7 @@ class CnnCornerDetector : public CornerDetector {
     std::string sha256 = "";
     // A cell holds a corner if sigmoid(logit) > threshold (chosen on the
     // validation captures, recall first: docs/cnn.md).
-    double threshold = 0.3;
+    double threshold = 0.2;
     // Paper A.1 clustering distance (px).
     double cluster_px = 3.0;
     // Paper A.1 perturbed re-crop refinement.

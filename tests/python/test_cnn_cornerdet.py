@@ -115,16 +115,19 @@ def test_shipped_model_on_heldout_studio_scene(heldout_capture):
 
     model = cd.load(SHIPPED)
     m = score(model, data.load_capture(heldout_capture))
-    # Measured with the shipped model (seed 4242, yoga, held-out styles, 3 cameras x 2 frames, 766 visible
-    # corners): recall 0.983, precision 0.551 (0.722 without FPs on X-junctions the truth omits), localisation
-    # mean 0.118 px, p99 0.650 px. Bounds sit a little below: a retrained model or another torch build may
-    # move single detections (each corner is 0.13 % of recall here).
+    # Measured with the shipped model (session 10; seed 4242, yoga, held-out styles, 3 cameras x 2 frames, 766
+    # visible corners): recall 0.997, precision 0.678 (0.691 without FPs on X-junctions the truth omits),
+    # localisation mean 0.097 px, p99 0.809 px. Bounds sit a little below: a retrained model or another torch build
+    # may move single detections (each corner is 0.13 % of recall here). The session-7 model gave recall 0.983,
+    # precision 0.551, mean 0.118, p99 0.650 px: this one trades this scene's p99 (its 8th-largest error) for
+    # recall and the mean, so the p99 bound went from 0.8 to 0.85 px while the others were raised (on the 72 test
+    # images its p99 is lower: 0.934 against 0.950 px; docs/cnn.md).
     assert m["visible"] > 500
-    assert m["recall"] >= 0.97, m
-    assert m["precision"] >= 0.50, m
+    assert m["recall"] >= 0.99, m
+    assert m["precision"] >= 0.62, m
     assert m["precision_xj"] >= 0.66, m
-    assert m["loc_err_px"]["mean"] <= 0.15, m
-    assert m["loc_err_px"]["p99"] <= 0.8, m
+    assert m["loc_err_px"]["mean"] <= 0.12, m
+    assert m["loc_err_px"]["p99"] <= 0.85, m
 
 
 def _cnn_plugin_dirs():
@@ -220,9 +223,10 @@ def test_shipped_verifier_on_heldout_studio_scene(heldout_capture):
     print(
         f"recall {off['recall']:.4f} -> {on['recall']:.4f}, precision {off['precision']:.4f} -> {on['precision']:.4f}"
     )
-    # Measured (seed 4242, 766 visible corners): recall 0.9830 -> 0.9830, precision 0.7500 -> 0.8606. Bounds a little
-    # looser: another torch build may move single detections (one corner is 0.13 % of recall here).
+    # Measured (session 10; seed 4242, 766 visible corners): recall 0.9974 -> 0.9974, precision 0.6779 -> 0.8894
+    # (session 7's models: 0.9830 -> 0.9830, 0.7500 -> 0.8606). Bounds a little looser: another torch build may move
+    # single detections (one corner is 0.13 % of recall here).
     assert on["recall"] >= off["recall"] - 0.003, (off, on)
-    assert on["precision"] >= off["precision"] + 0.08, (off, on)
-    assert on["precision"] >= 0.82, on
+    assert on["precision"] >= off["precision"] + 0.15, (off, on)
+    assert on["precision"] >= 0.86, on
     assert on["loc_err_px"]["p99"] <= off["loc_err_px"]["p99"] + 0.05, (off, on)

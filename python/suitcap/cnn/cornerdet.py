@@ -114,7 +114,7 @@ def cell_contrast(padded: torch.Tensor) -> torch.Tensor:
 
 @dataclass
 class DetectOptions:
-    threshold: float = 0.3  # sigmoid(logit) above which a cell holds a corner (chosen on val: recall first)
+    threshold: float = 0.2  # sigmoid(logit) above which a cell holds a corner (chosen on val with the verifier on)
     cluster_px: float = 3.0  # paper A.1: drop the weaker of two corners closer than this
     refine: bool = True  # paper A.1: perturbed re-crop refinement
     # pre-filter: windows with a smaller grey range are skipped; 0 = off (the default: at 4K it saves no time)

@@ -51,8 +51,18 @@ BORDER_IGNORE_PX = 4.0  # hidden corners this close to the image border are igno
 
 # The default dataset (generate): tiny-preset studio captures, 8 of the 16 ring cameras, 3 frames.
 TRAIN_MOTIONS = ("calisthenics", "walk", "gymnastics", "roll")
+DEFAULT_TRAIN_CAPTURES = 8
+
+
+def train_split(n: int) -> list[tuple[int, str, str]]:
+    """The first n training captures: seeds 1001, 1002, ... (new actors), the four training motions in turn."""
+    if not 1 <= n <= 999:
+        raise ValueError(f"--train: between 1 and 999 training captures, got {n}")
+    return [(1001 + k, TRAIN_MOTIONS[k % 4], "train") for k in range(n)]
+
+
 DEFAULT_SPLITS = {
-    "train": [(1001 + k, TRAIN_MOTIONS[k % 4], "train") for k in range(8)],
+    "train": train_split(DEFAULT_TRAIN_CAPTURES),
     "val": [(2001, "calisthenics", "train"), (2002, "roll", "train")],
     "test": [(3001, "yoga", "heldout"), (3002, "yoga", "heldout"), (3003, "yoga", "heldout")],
 }
@@ -352,10 +362,20 @@ def main(argv=None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     g = sub.add_parser("generate", help="render the default train/val/test studio captures")
     g.add_argument("--out", required=True, help="folder receiving train-<seed>, val-<seed>, test-<seed>")
+    g.add_argument(
+        "--train",
+        type=int,
+        default=DEFAULT_TRAIN_CAPTURES,
+        help=f"number of training captures (seeds 1001, 1002, ...; default {DEFAULT_TRAIN_CAPTURES})",
+    )
     g.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     if a.cmd == "generate":
-        caps = generate(Path(a.out), progress=not a.quiet)
+        try:
+            splits = dict(DEFAULT_SPLITS, train=train_split(a.train))
+        except ValueError as e:
+            ap.error(str(e))
+        caps = generate(Path(a.out), splits, progress=not a.quiet)
         print(f"{len(caps)} captures in {a.out}")
     return 0
 

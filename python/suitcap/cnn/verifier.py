@@ -4,14 +4,15 @@ CornerdetNet decides from a 20×20 window (paper A.1). Most of its false positiv
 window and are told apart only by what is around them: glyph strokes inside a white square, a square's corner
 against the background at the suit's silhouette, crossing lines of the backdrop. The verifier reads a 32×32 patch
 centred on each detection and keeps it iff sigmoid(logit) ≥ ``verify_threshold`` (chosen on the validation
-captures to keep 99.9 % of their true corners).
+captures to keep a fraction of their positives: ``train --keep``, 0.995 for the shipped verifier).
 
     input   x       float32 [N, 1, 32, 32], grey in [0, 1]: image rows cy − 16 … cy + 15, columns cx − 16 … cx + 15,
                     cx = floor(x + 0.5), cy = floor(y + 0.5), edge-replicated outside the image
     output  logits  float32 [N]
 
-Layers: per-patch normalisation (zero mean, unit std), conv 4×4 stride 4 (16 channels, 32² → 8²), conv 3×3 (32),
-conv 3×3 stride 2 (48, → 4²), each with BN + ReLU, FC 768 → 48 → 1; ~0.3 M multiply-adds per detection. (A
+Layers: per-patch normalisation (zero mean, unit std), conv 4×4 stride 4 (c1 channels, 32² → 8²), conv 3×3 (c2),
+conv 3×3 stride 2 (c3, → 4²), each with BN + ReLU, FC 16·c3 → hidden → 1. The default widths (16, 32, 48) and
+hidden 48 cost ~0.3 M multiply-adds per detection; the shipped verifier (session 10) is (24, 48, 64) / 64, ~1.2 M. (A
 first version with three full-resolution 3×3 conv + max-pool blocks, 1.2 M multiply-adds, removed 49.4 % instead
 of 47.9 % of the test negatives but ran 7× slower: small-channel 3×3 convolutions at full resolution reach a few
 GFLOP/s on a CPU.)
@@ -21,8 +22,9 @@ positive when the scorer matches it to a visible corner (τ = 1.5 px) or it lies
 in ``ignore_xy`` (real junctions the quad stage rejects, as CornerdetNet's own labels), ignored near an
 ``ambiguous`` corner, negative otherwise.
 
-    python -m suitcap.cnn.verifier collect --data /tmp/cnn/data --out /tmp/cnn/verify
-    python -m suitcap.cnn.verifier train --samples /tmp/cnn/verify --out models/cornerdet --steps 3000
+    python -m suitcap.cnn.verifier collect --data /tmp/cnn/data64 --out /tmp/cnn/verify --threshold 0.1
+    python -m suitcap.cnn.verifier train --samples /tmp/cnn/verify --out models/cornerdet --steps 6000 \
+        --channels 24 48 64 --hidden 64 --keep 0.995
 
 ``cornerdet.detect(model, image, DetectOptions(verify_threshold=t), verifier=load(...))`` and the ``cnn`` corner
 plugin's ``verify_threshold`` / ``verifier_model`` options run it.
@@ -48,7 +50,9 @@ PATCH = 32
 HALF = PATCH // 2
 STORE = PATCH + 4  # stored samples: ±2 px of room for the position jitter
 FORMAT, VERSION = "suitcap.cornerverify", 1
-KEEP_POSITIVES = 0.999  # the threshold keeps this fraction of the validation positives
+# the threshold keeps this fraction of the validation positives (train --keep; the shipped verifier: 0.995, chosen
+# on val, where the positives it loses are nearly all ignore_xy junctions rather than visible corners: docs/cnn.md)
+KEEP_POSITIVES = 0.999
 
 
 class CornerVerifyNet(nn.Module):
@@ -136,14 +140,16 @@ def load(path, sha256: str | None = None) -> LoadedModel:
 # ----------------------------------------------------------------------------- data
 
 
-def collect(data: Path, out: Path, detector_path: Path, progress=True) -> dict:
-    """Labelled patches of the shipped detector's detections on every capture of a data folder, one npz per split."""
+def collect(data: Path, out: Path, detector_path: Path, progress=True, threshold: float | None = None) -> dict:
+    """Labelled patches of the shipped detector's detections on every capture of a data folder, one npz per split
+    (CornerdetNet at ``threshold``, default ``DetectOptions.threshold``: use the one the config runs)."""
     from suitcap.eval import MATCH_PX, _near_any, match_points, parse_truth_image
 
     from . import cornerdet as cd
     from . import data as dd
 
     det_model = cd.load(detector_path)
+    opt = cd.DetectOptions() if threshold is None else cd.DetectOptions(threshold=threshold)
     by_split: dict[str, list] = {}
     for cap in dd.find_captures([data]):
         by_split.setdefault(dd.capture_split(cap), []).append(cap)
@@ -155,7 +161,7 @@ def collect(data: Path, out: Path, detector_path: Path, progress=True) -> dict:
         pix, lab, src = [], [], []
         for cap in caps:
             for s in dd.load_capture(cap):
-                det = cd.detect(det_model, s.image)
+                det = cd.detect(det_model, s.image, opt)
                 t = parse_truth_image(s.truth, str(cap))
                 txy, state = t["txy"], t["state"]
                 vis, amb = np.nonzero(state == "visible")[0], np.nonzero(state == "ambiguous")[0]
@@ -176,7 +182,14 @@ def collect(data: Path, out: Path, detector_path: Path, progress=True) -> dict:
                 )
         p, y = np.concatenate(pix), np.concatenate(lab)
         tmp = out / f"verify-{split}.tmp.npz"
-        np.savez_compressed(tmp, pixels=p, label=y, source=np.array(src), detector_sha256=sha256_file(detector_path))
+        np.savez_compressed(
+            tmp,
+            pixels=p,
+            label=y,
+            source=np.array(src),
+            detector_sha256=sha256_file(detector_path),
+            detector_threshold=opt.threshold,
+        )
         tmp.replace(out / f"verify-{split}.npz")
         counts[split] = {"detections": int(len(y)), "positive": int(y.sum()), "negative": int((y == 0).sum())}
     return counts
@@ -232,14 +245,27 @@ def kept(s: np.ndarray, y: np.ndarray, threshold: float) -> dict:
 
 
 def train(
-    samples: Path, out: Path, work: Path, steps: int, seed: int, batch_size: int, lr: float, threads: int, progress=True
+    samples: Path,
+    out: Path,
+    work: Path,
+    steps: int,
+    seed: int,
+    batch_size: int,
+    lr: float,
+    threads: int,
+    progress=True,
+    channels=(16, 32, 48),
+    hidden: int = 48,
+    keep: float = KEEP_POSITIVES,
 ) -> dict:
+    if not 0.5 <= keep < 1.0:
+        raise ValueError(f"keep: a fraction of the validation positives in [0.5, 1), got {keep}")
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
     rng = np.random.default_rng(seed)
     tr_p, tr_y = _load_split(samples, "train")
     va_p, va_y = _load_split(samples, "val")
-    model = CornerVerifyNet()
+    model = CornerVerifyNet(tuple(channels), hidden)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
     bce = nn.BCEWithLogitsLoss()
@@ -267,7 +293,7 @@ def train(
             torch.save({"model": model.state_dict(), "step": step + 1}, work / "verifier-last.pt")
     seconds = time.time() - t0
     model.eval()
-    threshold = float(np.quantile(scores(model, va_p)[va_y > 0], 1 - KEEP_POSITIVES, method="lower"))
+    threshold = float(np.quantile(scores(model, va_p)[va_y > 0], 1 - keep, method="lower"))
     metrics = {}
     for split in ("val", "test"):
         if (Path(samples) / f"verify-{split}.npz").is_file():
@@ -281,9 +307,11 @@ def train(
         "file": "cornerverify.pt",
         "sha256": sha,
         "parameters": int(sum(p.numel() for p in model.parameters())),
+        "channels": list(model.channels),
+        "hidden": model.hidden,
         "signature": signature(),
         "threshold": threshold,
-        "threshold_rule": f"keeps {KEEP_POSITIVES:.1%} of the validation positives",
+        "threshold_rule": f"keeps {keep:.1%} of the validation positives",
         "steps": steps,
         "batch": batch_size,
         "lr": lr,
@@ -315,7 +343,8 @@ def model_card(info: dict) -> str:
 Signature: `float32 [N, 1, 32, 32]` grey patches in [0, 1] centred on (floor(x + 0.5), floor(y + 0.5)) of each
 CornerdetNet detection -> `float32 [N]` logits (suitcap.cnn.verifier; docs/cnn.md "Verifier").
 
-- file `{info["file"]}`, SHA-256 `{info["sha256"]}`, {info["parameters"]} parameters
+- file `{info["file"]}`, SHA-256 `{info["sha256"]}`, {info["parameters"]} parameters, convolution widths
+  {info.get("channels", [16, 32, 48])}, hidden layer {info.get("hidden", 48)}
 - command: `{info["command"]}`
 - seed {info["seed"]}, {info["steps"]} steps of {info["batch"]}, AdamW one-cycle lr {info["lr"]}, {info["threads"]} CPU
   thread(s), {info["seconds"]:.0f} s; loss {info["loss_first"]:.4f} -> {info["loss_last"]:.4f}
@@ -339,6 +368,7 @@ def main(argv=None) -> int:
     c.add_argument("--data", type=Path, required=True)
     c.add_argument("--out", type=Path, required=True)
     c.add_argument("--detector", type=Path, default=Path("models/cornerdet/cornerdet.pt"), help="CornerdetNet file")
+    c.add_argument("--threshold", type=float, help="CornerdetNet's detection threshold (default: DetectOptions')")
     c.add_argument("--threads", type=int, default=2)
     t = sub.add_parser("train", help="train, choose the threshold on val, export cornerverify.pt + cornerverify.json")
     t.add_argument("--samples", type=Path, required=True)
@@ -349,13 +379,33 @@ def main(argv=None) -> int:
     t.add_argument("--lr", type=float, default=3e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--channels", type=int, nargs=3, default=[16, 32, 48], help="the three convolutions' widths")
+    t.add_argument("--hidden", type=int, default=48, help="the hidden fully connected layer's width")
+    t.add_argument(
+        "--keep",
+        type=float,
+        default=KEEP_POSITIVES,
+        help=f"the threshold keeps this fraction of the validation positives (default {KEEP_POSITIVES})",
+    )
     a = ap.parse_args(argv)
     try:
         if a.cmd == "collect":
             torch.set_num_threads(a.threads)
-            print(json.dumps(collect(a.data, a.out, a.detector)))
+            print(json.dumps(collect(a.data, a.out, a.detector, threshold=a.threshold)))
         else:
-            info = train(a.samples, a.out, a.work, a.steps, a.seed, a.batch, a.lr, a.threads)
+            info = train(
+                a.samples,
+                a.out,
+                a.work,
+                a.steps,
+                a.seed,
+                a.batch,
+                a.lr,
+                a.threads,
+                channels=a.channels,
+                hidden=a.hidden,
+                keep=a.keep,
+            )
             print(json.dumps({k: info[k] for k in ("sha256", "threshold", "metrics", "seconds")}))
     except (ModelError, FileNotFoundError, ValueError) as e:
         print(f"suitcap.cnn.verifier: error: {e}", file=sys.stderr)
