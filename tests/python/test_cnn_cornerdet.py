@@ -49,6 +49,19 @@ def test_fcn_equals_per_crop_evaluation():
     assert torch.allclose(of.permute(0, 2, 3, 1).reshape(-1, 2), of2[:, :, 0, 0], atol=1e-6)
 
 
+def test_train_split_takes_the_first_n_training_captures():
+    assert data.train_split(data.DEFAULT_TRAIN_CAPTURES) == data.DEFAULT_SPLITS["train"]
+    s = data.train_split(6)
+    assert [seed for seed, _, _ in s] == list(range(1001, 1007))
+    assert [m for _, m, _ in s] == list(data.TRAIN_MOTIONS) + list(data.TRAIN_MOTIONS[:2])
+    assert {st for _, _, st in s} == {"train"}
+    for bad in (0, -3, 1000):
+        with pytest.raises(ValueError, match="training captures"):
+            data.train_split(bad)
+    with pytest.raises(SystemExit):  # the CLI reports it as a usage error
+        data.main(["generate", "--out", "/nonexistent", "--train", "0"])
+
+
 def test_cell_targets_follow_the_pixel_centre_convention():
     # cell (0, 0) holds x, y in [5.5, 13.5) of the patch (6 px margin, pixel centres)
     lab, msk, off = data.cell_targets(np.array([[5.5, 13.4], [21.5, 5.5]]), np.array([[9.0, 29.0]]), 3, 3)

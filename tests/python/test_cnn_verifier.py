@@ -90,7 +90,7 @@ def _junction(rng, kind: str) -> np.ndarray:
     return np.clip(img * 255, 0, 255).astype(np.uint8)
 
 
-def test_training_lowers_the_loss_on_tiny_data(tmp_path):
+def _tiny_samples(tmp_path):
     rng = np.random.default_rng(2)
     for split, n in (("train", 300), ("val", 100), ("test", 100)):
         kinds = rng.choice(["x", "edge", "stroke"], n, p=[0.5, 0.25, 0.25])
@@ -101,6 +101,10 @@ def test_training_lowers_the_loss_on_tiny_data(tmp_path):
             label=(kinds == "x").astype(np.int8),
             source=np.array(["synthetic"] * n),
         )
+
+
+def test_training_lowers_the_loss_on_tiny_data(tmp_path):
+    _tiny_samples(tmp_path)
     info = vf.train(
         tmp_path,
         tmp_path / "out",
@@ -119,3 +123,31 @@ def test_training_lowers_the_loss_on_tiny_data(tmp_path):
     v = vf.load(tmp_path / "out" / "cornerverify.pt", sha256=info["sha256"])
     assert abs(v.meta["threshold"] - info["threshold"]) < 1e-12
     assert json.loads((tmp_path / "out" / "cornerverify.json").read_text())["sha256"] == info["sha256"]
+
+
+def test_training_takes_the_widths_and_the_keep_rule(tmp_path):
+    """--channels / --hidden size the network (recorded in the json); --keep sets the validation keep fraction."""
+    _tiny_samples(tmp_path)
+    info = vf.train(
+        tmp_path,
+        tmp_path / "out",
+        tmp_path / "work",
+        steps=40,
+        seed=0,
+        batch_size=32,
+        lr=3e-3,
+        threads=1,
+        progress=False,
+        channels=(8, 12, 16),
+        hidden=24,
+        keep=0.9,
+    )
+    saved = json.loads((tmp_path / "out" / "cornerverify.json").read_text())
+    assert saved["channels"] == [8, 12, 16] and saved["hidden"] == 24
+    assert saved["parameters"] == sum(p.numel() for p in vf.CornerVerifyNet((8, 12, 16), 24).parameters())
+    assert saved["threshold_rule"] == "keeps 90.0% of the validation positives"
+    # 50 validation positives: the rule keeps all but the lowest-scored 10 %
+    assert 0.88 <= info["metrics"]["val"]["positives_kept"] <= 0.94, info["metrics"]["val"]
+    for bad in (1.0, 0.2):
+        with pytest.raises(ValueError, match="keep"):
+            vf.train(tmp_path, tmp_path / "o2", tmp_path / "w2", 1, 0, 8, 1e-3, 1, progress=False, keep=bad)
