@@ -103,19 +103,14 @@ def _tiny_samples(tmp_path):
         )
 
 
-def test_training_lowers_the_loss_on_tiny_data(tmp_path):
+def _train_tiny(tmp_path, steps, **kw):
+    """Tiny samples written to tmp_path, then vf.train on them (1 thread, batch 32); its info."""
     _tiny_samples(tmp_path)
-    info = vf.train(
-        tmp_path,
-        tmp_path / "out",
-        tmp_path / "work",
-        steps=80,
-        seed=0,
-        batch_size=32,
-        lr=3e-3,
-        threads=1,
-        progress=False,
-    )
+    return vf.train(tmp_path, tmp_path / "out", tmp_path / "work", steps, 0, 32, 3e-3, 1, progress=False, **kw)
+
+
+def test_training_lowers_the_loss_on_tiny_data(tmp_path):
+    info = _train_tiny(tmp_path, 80)
     print(f"loss {info['loss_first']:.3f} -> {info['loss_last']:.3f}; test {info['metrics']['test']}")
     assert info["loss_last"] < 0.5 * info["loss_first"]
     assert info["metrics"]["val"]["positives_kept"] >= 0.99  # the threshold's rule on val
@@ -127,21 +122,7 @@ def test_training_lowers_the_loss_on_tiny_data(tmp_path):
 
 def test_training_takes_the_widths_and_the_keep_rule(tmp_path):
     """--channels / --hidden size the network (recorded in the json); --keep sets the validation keep fraction."""
-    _tiny_samples(tmp_path)
-    info = vf.train(
-        tmp_path,
-        tmp_path / "out",
-        tmp_path / "work",
-        steps=40,
-        seed=0,
-        batch_size=32,
-        lr=3e-3,
-        threads=1,
-        progress=False,
-        channels=(8, 12, 16),
-        hidden=24,
-        keep=0.9,
-    )
+    info = _train_tiny(tmp_path, 40, channels=(8, 12, 16), hidden=24, keep=0.9)
     saved = json.loads((tmp_path / "out" / "cornerverify.json").read_text())
     assert saved["channels"] == [8, 12, 16] and saved["hidden"] == 24
     assert saved["parameters"] == sum(p.numel() for p in vf.CornerVerifyNet((8, 12, 16), 24).parameters())
