@@ -243,3 +243,23 @@ def test_shipped_verifier_on_heldout_studio_scene(heldout_capture):
     assert on["precision"] >= off["precision"] + 0.15, (off, on)
     assert on["precision"] >= 0.86, on
     assert on["loc_err_px"]["p99"] <= off["loc_err_px"]["p99"] + 0.05, (off, on)
+
+
+def test_verifier_sweep_agrees_with_the_scorer(heldout_capture, tmp_path):
+    """`verifier sweep`: its verifier-off row is score()'s table, and the verifier rows only ever drop detections."""
+    from suitcap.cnn import verifier as vf
+    from suitcap.cnn.train_cornerdet import score
+
+    for name in ("val-4242", "test-4242"):  # the one held-out scene as both splits
+        (tmp_path / name).symlink_to(heldout_capture, target_is_directory=True)
+    rows = vf.sweep(tmp_path, SHIPPED, VERIFIER, thresholds=(0.3,), keeps=(0.99,), progress=False)
+    assert [(r["split"], r["keep"]) for r in rows] == [("val", None), ("val", 0.99), ("test", None), ("test", 0.99)]
+    off, on = rows[0], rows[1]
+    ref = score(cd.load(SHIPPED), data.load_capture(heldout_capture), cd.DetectOptions(threshold=0.3))
+    assert (off["tp"], off["fn"], off["fp"]) == (ref["tp"], ref["fn"], ref["fp"])
+    assert abs(off["loc_mean"] - ref["loc_err_px"]["mean"]) < 1e-9
+    assert on["tp"] <= off["tp"] and on["fp"] < off["fp"], (off, on)
+    assert on["tp"] + on["fn"] == off["tp"] + off["fn"]
+    assert 0.0 < on["verify_threshold"] < 1.0
+    assert rows[2:] == [dict(r, split="test") for r in rows[:2]]  # the same images give the same rows
+    assert "| val | 0.3 | 0.990 |" in vf.sweep_table(rows)

@@ -140,11 +140,26 @@ def load(path, sha256: str | None = None) -> LoadedModel:
 # ----------------------------------------------------------------------------- data
 
 
+def detection_labels(truth: dict, xy: np.ndarray, where: str = "<truth image>") -> np.ndarray:
+    """Label of each detection (N, 2) against a truth image: 1 matched one-to-one to a visible corner (τ = 1.5 px)
+    or on an ``ignore_xy`` junction, -1 near an ``ambiguous`` corner (no label), 0 otherwise."""
+    from suitcap.eval import MATCH_PX, _near_any, match_points, parse_truth_image
+
+    t = parse_truth_image(truth, where)
+    txy, state = t["txy"], t["state"]
+    vis, amb = np.nonzero(state == "visible")[0], np.nonzero(state == "ambiguous")[0]
+    di, _, _ = match_points(xy, txy[vis], MATCH_PX)
+    y = np.zeros(len(xy), np.int8)
+    y[di] = 1
+    free = y == 0
+    y[free & _near_any(xy, t["ignore_xy"], MATCH_PX)] = 1
+    y[free & _near_any(xy, txy[amb], MATCH_PX)] = -1
+    return y
+
+
 def collect(data: Path, out: Path, detector_path: Path, progress=True, threshold: float | None = None) -> dict:
     """Labelled patches of the shipped detector's detections on every capture of a data folder, one npz per split
     (CornerdetNet at ``threshold``, default ``DetectOptions.threshold``: use the one the config runs)."""
-    from suitcap.eval import MATCH_PX, _near_any, match_points, parse_truth_image
-
     from . import cornerdet as cd
     from . import data as dd
 
@@ -162,15 +177,7 @@ def collect(data: Path, out: Path, detector_path: Path, progress=True, threshold
         for cap in caps:
             for s in dd.load_capture(cap):
                 det = cd.detect(det_model, s.image, opt)
-                t = parse_truth_image(s.truth, str(cap))
-                txy, state = t["txy"], t["state"]
-                vis, amb = np.nonzero(state == "visible")[0], np.nonzero(state == "ambiguous")[0]
-                di, _, _ = match_points(det[:, :2], txy[vis], MATCH_PX)
-                y = np.zeros(len(det), np.int8)
-                y[di] = 1
-                free = y == 0
-                y[free & _near_any(det[:, :2], t["ignore_xy"], MATCH_PX)] = 1
-                y[free & _near_any(det[:, :2], txy[amb], MATCH_PX)] = -1
+                y = detection_labels(s.truth, det[:, :2], str(cap))
                 keep = y >= 0
                 pix.append(np.clip(patches(s.image, det[keep, :2], STORE) * 255 + 0.5, 0, 255).astype(np.uint8))
                 lab.append(y[keep])
@@ -361,6 +368,86 @@ Detections kept at the threshold (positives: matched to a visible corner or an `
 """
 
 
+def sweep(
+    data: Path,
+    detector_path: Path,
+    verifier_path: Path,
+    thresholds=(0.1, 0.2, 0.3),
+    keeps=(0.999, 0.998, 0.995),
+    verify_below: float = 0.95,
+    progress=True,
+) -> list[dict]:
+    """The scorer's corner table (recall, precision, localisation) on the val and test captures of a data folder
+    for each CornerdetNet threshold × verifier threshold; a verifier threshold keeps a fraction of the validation
+    detections labelled positive (``detection_labels``) at that CornerdetNet threshold, as ``train --keep`` does."""
+    from suitcap.eval import eval_image
+
+    from . import cornerdet as cd
+    from . import data as dd
+
+    det_model, ver = cd.load(detector_path), load(verifier_path)
+    caps = dd.find_captures([data])
+    by_split = {sp: [c for c in caps if dd.capture_split(c) == sp] for sp in ("val", "test")}
+    if not by_split["val"]:
+        raise ValueError(f"{data}: no val- captures (python -m suitcap.cnn.data generate)")
+    rows = []
+    vts: dict[float, dict] = {}
+    t0 = time.time()
+    for split in ("val", "test"):
+        samples = [x for c in by_split[split] for x in dd.load_capture(c)]
+        for thr in thresholds:
+            dets = [cd.detect(det_model, s.image, cd.DetectOptions(threshold=thr)) for s in samples]
+            lgs = [logits(ver, s.image, d[:, :2]).astype(np.float64) for s, d in zip(samples, dets, strict=True)]
+            if split == "val":
+                y = np.concatenate([detection_labels(s.truth, d[:, :2]) for s, d in zip(samples, dets, strict=True)])
+                pos = np.concatenate(lgs)[y == 1]
+                vts[thr] = {k: float(np.quantile(pos, 1 - k, method="lower")) for k in keeps}
+            for keep in (None, *keeps):
+                tot = {"tp": 0, "fn": 0, "fp": 0}
+                errs = []
+                for s, d, lg in zip(samples, dets, lgs, strict=True):
+                    if keep is not None:
+                        d = d[(d[:, 2] >= verify_below) | (lg >= vts[thr][keep])]
+                    r = eval_image(s.truth, {"corners": d.tolist()})
+                    for k in tot:
+                        tot[k] += r[k]
+                    errs.append(r["_loc_err"])
+                e = np.concatenate(errs) if errs else np.zeros(0)
+                lt = vts[thr][keep] if keep is not None else None
+                rows.append(
+                    {
+                        "split": split,
+                        "threshold": thr,
+                        "keep": keep,
+                        "verify_threshold": None if lt is None else float(1 / (1 + math.exp(-lt))),
+                        **tot,
+                        "recall": tot["tp"] / max(1, tot["tp"] + tot["fn"]),
+                        "precision": tot["tp"] / max(1, tot["tp"] + tot["fp"]),
+                        "loc_mean": float(e.mean()) if len(e) else float("nan"),
+                        "loc_p99": float(np.percentile(e, 99)) if len(e) else float("nan"),
+                    }
+                )
+            if progress:
+                print(f"[verifier sweep] {split} threshold {thr}: {time.time() - t0:.0f} s", file=sys.stderr)
+    return rows
+
+
+def sweep_table(rows: list[dict]) -> str:
+    lines = [
+        "| split | CornerdetNet threshold | verifier keeps (of val positives) | verify_threshold | recall | precision "
+        "| tp | fn | fp | loc mean / p99 px |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        keep = "off" if r["keep"] is None else f"{r['keep']:.3f}"
+        vt = "" if r["verify_threshold"] is None else f"{r['verify_threshold']:.4f}"
+        lines.append(
+            f"| {r['split']} | {r['threshold']} | {keep} | {vt} | {r['recall']:.4f} | {r['precision']:.4f} | {r['tp']} "
+            f"| {r['fn']} | {r['fp']} | {r['loc_mean']:.3f} / {r['loc_p99']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m suitcap.cnn.verifier", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -387,9 +474,20 @@ def main(argv=None) -> int:
         default=KEEP_POSITIVES,
         help=f"the threshold keeps this fraction of the validation positives (default {KEEP_POSITIVES})",
     )
+    w = sub.add_parser("sweep", help="the corner table for CornerdetNet thresholds × verifier keep fractions")
+    w.add_argument("--data", type=Path, required=True, help="folder of val-/test- captures (suitcap.cnn.data)")
+    w.add_argument("--detector", type=Path, default=Path("models/cornerdet/cornerdet.pt"))
+    w.add_argument("--verifier", type=Path, default=Path("models/cornerdet/cornerverify.pt"))
+    w.add_argument("--thresholds", type=float, nargs="+", default=[0.1, 0.2, 0.3])
+    w.add_argument("--keep", type=float, nargs="+", default=[0.999, 0.998, 0.995])
+    w.add_argument("--verify-below", type=float, default=0.95, help="as the plugin: surer corners are not verified")
+    w.add_argument("--threads", type=int, default=2)
     a = ap.parse_args(argv)
     try:
-        if a.cmd == "collect":
+        if a.cmd == "sweep":
+            torch.set_num_threads(a.threads)
+            print(sweep_table(sweep(a.data, a.detector, a.verifier, a.thresholds, a.keep, a.verify_below)))
+        elif a.cmd == "collect":
             torch.set_num_threads(a.threads)
             print(json.dumps(collect(a.data, a.out, a.detector, threshold=a.threshold)))
         else:
