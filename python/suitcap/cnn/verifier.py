@@ -239,6 +239,11 @@ def scores(model, pix: np.ndarray) -> np.ndarray:
     return np.concatenate(s) if s else np.zeros(0, np.float32)
 
 
+def keep_threshold(positive_scores: np.ndarray, keep: float) -> float:
+    """The threshold (on the scores' own scale: sigmoids or logits) that keeps the fraction ``keep`` of positives."""
+    return float(np.quantile(positive_scores, 1 - keep, method="lower"))
+
+
 def kept(s: np.ndarray, y: np.ndarray, threshold: float) -> dict:
     """What a threshold keeps of samples scored ``s`` with labels ``y`` (1 = positive)."""
     pos = y > 0
@@ -300,7 +305,7 @@ def train(
             torch.save({"model": model.state_dict(), "step": step + 1}, work / "verifier-last.pt")
     seconds = time.time() - t0
     model.eval()
-    threshold = float(np.quantile(scores(model, va_p)[va_y > 0], 1 - keep, method="lower"))
+    threshold = keep_threshold(scores(model, va_p)[va_y > 0], keep)
     metrics = {}
     for split in ("val", "test"):
         if (Path(samples) / f"verify-{split}.npz").is_file():
@@ -401,7 +406,7 @@ def sweep(
             if split == "val":
                 y = np.concatenate([detection_labels(s.truth, d[:, :2]) for s, d in zip(samples, dets, strict=True)])
                 pos = np.concatenate(lgs)[y == 1]
-                vts[thr] = {k: float(np.quantile(pos, 1 - k, method="lower")) for k in keeps}
+                vts[thr] = {k: keep_threshold(pos, k) for k in keeps}
             for keep in (None, *keeps):
                 tot = {"tp": 0, "fn": 0, "fp": 0}
                 errs = []
