@@ -22,7 +22,7 @@ quad_classifier:
   plugin: cnn
   # rejector_model / recognet_model: "" are the shipped models/quadnets/*.pt (lib/suitcap/models/).
   rejector_sha256: 58448b5d88751f1b27a509d867bb695914b790b0f133f7a3933548b4f032ac67  # models/quadnets/rejector.json
-  recognet_sha256: 2eb19bbb0c5da8610d0b83bce5182f49eb064672c7d58b0bea8b15df39f097a5  # models/quadnets/recognet.json
+  recognet_sha256: 64e20cb4ba3852d540651dc1a311ba0047e5c4b92943d61c7845dcff0079daec  # models/quadnets/recognet.json
   min_upright: 0.5
   max_other: 0.5
   half_turn: true

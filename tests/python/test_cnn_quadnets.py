@@ -266,7 +266,10 @@ def test_shipped_models_cpp_equals_python(heldout_capture, optimize):
 # 1.51-1.75 px from the truth (1.5 px is the scorer's match radius; twice the truth calls it ambiguous). The
 # session-9 wrong label was another corner 2.1 px off at a fold. Over labelbench's 1024 images the same models
 # lower the scorer's wrong count from 271 to 251 (docs/cnn.md "Session 10").
-HELDOUT_MIN_LABELED_FRACTION = 0.78  # measured 0.796 (1029 / 1292); session 9's models 0.786 (1015 / 1292)
+# Session 11 (RecogNet on the 64 training captures' squares): measured 0.791 (1022 / 1292), 4 scorer's wrong and
+# 0 wrong ids. The bound stays; over labelbench the labeled fraction rose (0.758 -> 0.762) and the
+# wrong ids fell (48 -> 41) (docs/cnn.md "Session 11").
+HELDOUT_MIN_LABELED_FRACTION = 0.78  # measured 0.791 (1022 / 1292); session 10's models 0.796, session 9's 0.786
 HELDOUT_MAX_WRONG_IDS = 0  # labels naming a suit corner that is not there: measured 0
 HELDOUT_MAX_WRONG_LABELS = 4  # the scorer's count, mislocated ones included: measured 4 (one corner, right id)
 

@@ -408,6 +408,14 @@ def _synthetic_text(d: dict) -> str:
     return text
 
 
+def _capture_names(captures: list) -> str:
+    """The captures' names; a long list as its first and last name and the count."""
+    names = [c["name"] for c in captures]
+    if len(names) <= 8:
+        return ", ".join(names)
+    return f"{names[0]} … {names[-1]} ({len(names)} captures)"
+
+
 def model_card(out: Path) -> str:
     """MODEL_CARD.md of the quad classifiers from OUT/rejector.json and OUT/recognet.json."""
     lines = ["# RejectorNet and RecogNet (suitcap `cnn` quad classifier)", ""]
@@ -433,10 +441,10 @@ def model_card(out: Path) -> str:
             f"{i['threads']} CPU thread(s), wall time {i['seconds']:.0f} s; loss {i['loss_first']:.4f} -> "
             f"{i['loss_last']:.4f}",
             "- data: candidate quads of the studio captures "
-            + ", ".join(c["name"] for c in d["train"]["captures"])
+            + _capture_names(d["train"]["captures"])
             + f" (counts {d['train']['counts']})"
             + _synthetic_text(d),
-            "- validation: " + ", ".join(c["name"] for c in d["val"]["captures"]),
+            "- validation: " + _capture_names(d["val"]["captures"]),
             "- held out from training: the test actors, the motion `yoga` and the glyph styles `heldout` "
             "(urw-gothic-demi, rufscript)",
             "",
