@@ -44,7 +44,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .cornerdet import LoadedModel, ModelError, export_pinned, load_pinned, sha256_file
+from .cornerdet import DetectOptions, LoadedModel, ModelError, export_pinned, load_pinned, sha256_file
 
 PATCH = 32
 HALF = PATCH // 2
@@ -379,7 +379,7 @@ def sweep(
     verifier_path: Path,
     thresholds=(0.1, 0.2, 0.3),
     keeps=(0.999, 0.998, 0.995),
-    verify_below: float = 0.95,
+    verify_below: float = DetectOptions.verify_below,
     progress=True,
 ) -> list[dict]:
     """The scorer's corner table (recall, precision, localisation) on the val and test captures of a data folder
@@ -485,7 +485,12 @@ def main(argv=None) -> int:
     w.add_argument("--verifier", type=Path, default=Path("models/cornerdet/cornerverify.pt"))
     w.add_argument("--thresholds", type=float, nargs="+", default=[0.1, 0.2, 0.3])
     w.add_argument("--keep", type=float, nargs="+", default=[0.999, 0.998, 0.995])
-    w.add_argument("--verify-below", type=float, default=0.95, help="as the plugin: surer corners are not verified")
+    w.add_argument(
+        "--verify-below",
+        type=float,
+        default=DetectOptions.verify_below,
+        help="as the plugin: surer corners are not verified",
+    )
     w.add_argument("--threads", type=int, default=2)
     a = ap.parse_args(argv)
     try:
