@@ -46,6 +46,10 @@ labeling:
   # correct ones are below) has a corner in the wrong place, most often a false corner where an occluding contour
   # cuts the square: the labels only that quad gave are dropped (docs/cnn.md "Labeling by topology").
   max_skew: 0.25
+  # Square completion: a square (white or black) with three labeled corners labels a detection at its fourth,
+  # c_prev + c_next - c_opposite, within 0.08 of the side, alone within 0.7 of it and scoring >= 0.95; it reaches
+  # corners whose two white squares are both cut by a silhouette (docs/cnn.md "Square completion").
+  complete_tolerance: 0.08
 triangulator:
   plugin: ransac
 inpainter:

@@ -30,6 +30,18 @@ bool LabelingOptions::Check(std::string* error) const {
     *error = "'max_skew': must be >= 0 (0: off)";
     return false;
   }
+  if (!(complete_tolerance >= 0 && complete_tolerance < 0.5)) {
+    *error = "'complete_tolerance': must be in [0, 0.5) (0: off)";
+    return false;
+  }
+  if (!(complete_isolation >= complete_tolerance && complete_isolation <= 1)) {
+    *error = "'complete_isolation': must be in [complete_tolerance, 1]";
+    return false;
+  }
+  if (!(complete_min_score >= 0 && complete_min_score <= 1)) {
+    *error = "'complete_min_score': must be in [0, 1]";
+    return false;
+  }
   return true;
 }
 
@@ -50,7 +62,13 @@ OptionBinder<LabelingOptions> LabelingOptions::Binder() {
            "keep only labels confirmed by both codes next to a corner")
       .Add("max_skew", &LabelingOptions::max_skew,
            "drop the labels a quad alone gave when |c0 + c2 - c1 - c3| exceeds this part of its mean side "
-           "(0: off)");
+           "(0: off)")
+      .Add("complete_tolerance", &LabelingOptions::complete_tolerance,
+           "label the fourth corner of a square (white or black) whose other three are labeled: the "
+           "detection within this part of the side of c_prev + c_next - c_opposite (0: off)")
+      .Add("complete_isolation", &LabelingOptions::complete_isolation,
+           "... and the only detection within this part of the side")
+      .Add("complete_min_score", &LabelingOptions::complete_min_score, "... and scoring at least this");
   return b;
 }
 
@@ -87,6 +105,69 @@ struct Proposal {
   bool single_corner = false;  // an unread square named by one labeled corner
 };
 
+// Square completion (LabelingOptions::complete_tolerance): (detection, id) for the fourth corners of
+// squares with three labeled corners. Conflicting detections and ids and the detections of skewed quads
+// take no part.
+std::vector<std::pair<int, int>> CompleteSquares(const Suit& suit, const std::vector<Corner>& corners,
+                                                 const std::vector<std::pair<int, int>>& labels,
+                                                 const LabelingOptions& options, const std::set<int>& blocked,
+                                                 const std::set<int>& blocked_ids,
+                                                 const std::set<int>& skewed) {
+  std::map<int, int> det_of, id_of;
+  for (const auto& [det, id] : labels) {
+    det_of[id] = det;
+    id_of[det] = id;
+  }
+  std::map<int, std::set<int>> ids_proposed;   // detection -> ids
+  std::map<int, std::set<int>> dets_proposed;  // id -> detections
+  for (const std::array<CornerId, 4>& sq : suit.squares()) {
+    int missing = -1, known = 0;
+    std::array<int, 4> det{};
+    for (int i = 0; i < 4; ++i) {
+      const auto it = det_of.find(sq[i]);
+      if (it == det_of.end()) {
+        missing = i;
+      } else {
+        det[i] = it->second;
+        ++known;
+      }
+    }
+    if (known != 3 || blocked_ids.count(sq[missing])) continue;
+    const Corner& prev = corners[det[(missing + 3) % 4]];
+    const Corner& opposite = corners[det[(missing + 2) % 4]];
+    const Corner& next = corners[det[(missing + 1) % 4]];
+    const double px = prev.x + next.x - opposite.x, py = prev.y + next.y - opposite.y;
+    const double side = (std::hypot(prev.x - opposite.x, prev.y - opposite.y) +
+                         std::hypot(next.x - opposite.x, next.y - opposite.y)) /
+                        2;
+    if (!(side > 0)) continue;
+    // The nearest detection and whether another lies within the isolation radius.
+    int nearest = -1, within = 0;
+    double best = INFINITY;
+    const double r_iso = options.complete_isolation * side;
+    for (size_t k = 0; k < corners.size(); ++k) {
+      const double d = std::hypot(corners[k].x - px, corners[k].y - py);
+      if (d <= r_iso) ++within;
+      if (d < best) {
+        best = d;
+        nearest = static_cast<int>(k);
+      }
+    }
+    if (nearest < 0 || within != 1 || best > options.complete_tolerance * side) continue;
+    if (id_of.count(nearest) || blocked.count(nearest) || skewed.count(nearest)) continue;
+    if (corners[nearest].score < options.complete_min_score) continue;
+    ids_proposed[nearest].insert(sq[missing]);
+    dets_proposed[sq[missing]].insert(nearest);
+  }
+  std::vector<std::pair<int, int>> out;
+  for (const auto& [det, ids] : ids_proposed) {
+    if (ids.size() != 1) continue;
+    const int id = *ids.begin();
+    if (dets_proposed[id].size() == 1) out.emplace_back(det, id);
+  }
+  return out;
+}
+
 }  // namespace
 
 double QuadSkew(const std::vector<Corner>& corners, const std::array<int, 4>& q) {
@@ -106,7 +187,7 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
                             const std::vector<Corner>& corners) {
   LabelingResult out;
   const bool check_skew = options.max_skew > 0 && !corners.empty();
-  if (check_skew) {
+  if (check_skew || (options.complete_tolerance > 0 && !corners.empty())) {
     for (const auto& c : candidates)
       for (int d : c)
         SUITCAP_CHECK(d >= 0 && d < static_cast<int>(corners.size()))
@@ -359,6 +440,12 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
       continue;
     }
     out.labels.emplace_back(det, id);
+  }
+  if (options.complete_tolerance > 0 && !corners.empty()) {
+    const std::vector<std::pair<int, int>> completed =
+        CompleteSquares(suit, corners, out.labels, options, blocked_detections, blocked_ids, skewed);
+    out.counts.completed = static_cast<int>(completed.size());
+    out.labels.insert(out.labels.end(), completed.begin(), completed.end());
   }
   std::sort(out.labels.begin(), out.labels.end());
   std::sort(out.quads.begin(), out.quads.end(),

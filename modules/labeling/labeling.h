@@ -30,6 +30,9 @@
 // shared corner (two misreads never agree). Both repeat until nothing changes, so labels spread from the
 // confident reads across an image. Quads accepted in the same round that disagree with each other are all
 // dropped.
+// Last, with `complete_tolerance`, a square of the checkerboard (white or black) whose other three
+// corners are labeled labels the detection at its fourth corner (c_prev + c_next - c_opposite), when that
+// detection is alone there and scores high: labels reach corners that no square could label.
 #pragma once
 
 #include <array>
@@ -69,6 +72,16 @@ struct LabelingOptions {
   // corner is hidden); the labels of its corners that no other quad gave are
   // dropped. 0 = off. Needs the corners' positions (LabelCorners' `corners`).
   double max_skew = 0.0;
+  // Square completion: a square of the checkerboard (white or black; Suit::squares()) whose other
+  // three corners are labeled predicts its fourth at c_prev + c_next - c_opposite. An unlabeled
+  // detection within `complete_tolerance` x the square's side of that point takes the fourth id when
+  // it is the only detection within `complete_isolation` x the side and scores at least
+  // `complete_min_score`. Labels reach corners whose white squares are both cut by a silhouette or
+  // were never read. One pass over the final labels (completed labels complete nothing); a detection
+  // or id proposed twice is dropped. 0 = off. Needs the corners' positions.
+  double complete_tolerance = 0.0;
+  double complete_isolation = 0.7;
+  double complete_min_score = 0.95;
 
   bool Check(std::string* error) const;
   static OptionBinder<LabelingOptions> Binder();
@@ -97,6 +110,7 @@ struct LabelingCounts {
   int inferred_squares = 0;       // unread squares labeled from their corners (misread ones included)
   int misread_squares = 0;        // ... of them, squares whose unsure read the labels contradicted
   int skewed_dropped = 0;         // labels dropped by max_skew
+  int completed = 0;              // labels added by square completion
 };
 
 struct LabelingResult {
@@ -105,7 +119,7 @@ struct LabelingResult {
   LabelingCounts counts;
 };
 
-// `corners` (the detections the candidates index) is needed only by max_skew.
+// `corners` (the detections the candidates index) is needed only by max_skew and square completion.
 LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 4>>& candidates,
                             const std::vector<QuadResult>& accepted, const LabelingOptions& options,
                             const std::vector<Corner>& corners = {});

@@ -479,7 +479,7 @@ TEST(LabelingOptions, CheckAndBinder) {
   // The binder exposes the options with their defaults (parsing through it
   // is tested with the config, modules/pipeline/config_test.cc).
   const std::vector<OptionDesc> d = LabelingOptions::Binder().Describe();
-  ASSERT_EQ(d.size(), 7u);
+  ASSERT_EQ(d.size(), 10u);
   EXPECT_EQ(d[0].name, "min_confidence");
   EXPECT_EQ(d[0].type, OptionType::kDouble);
   EXPECT_EQ(d[0].default_value, "0");
@@ -496,6 +496,12 @@ TEST(LabelingOptions, CheckAndBinder) {
   EXPECT_EQ(d[5].default_value, "false");
   EXPECT_EQ(d[6].name, "max_skew");
   EXPECT_EQ(d[6].default_value, "0");
+  EXPECT_EQ(d[7].name, "complete_tolerance");
+  EXPECT_EQ(d[7].default_value, "0");
+  EXPECT_EQ(d[8].name, "complete_isolation");
+  EXPECT_EQ(d[8].default_value, "0.7");
+  EXPECT_EQ(d[9].name, "complete_min_score");
+  EXPECT_EQ(d[9].default_value, "0.95");
 }
 
 // Detections at their grid positions (20 px squares), numbered as above.
@@ -538,6 +544,108 @@ TEST(Labeling, MaxSkewDropsTheLabelsOnlyASkewedQuadGave) {
   o.max_skew = -1;
   EXPECT_FALSE(o.Check(&err));
   EXPECT_NE(err.find("max_skew"), std::string::npos);
+}
+
+// A 3 x 3 checkerboard of 4 x 4 corners (id 4 r + c), the white squares around a black centre:
+//    0 -- 1 -- 2 -- 3
+//    |    | AB |    |
+//    4 -- 5 -- 6 -- 7
+//    | CD |  . | EF |       the black centre [5, 6, 10, 9] has an edge of each white square
+//    8 -- 9 --10 --11
+//    |    | GH |    |
+//   12 --13 --14 --15
+// Detection k is corner k at (20 c, 20 r) (20 px squares); candidate = the white square, upright.
+Suit CrossSuit() {
+  return Suit::FromJson(R"({
+    "format": "suitcap.suit", "version": 1, "name": "cross", "alphabet": "ABCDEFGH", "num_corners": 16,
+    "codes": [ {"code": "AB", "corners": [1, 2, 6, 5]}, {"code": "CD", "corners": [4, 5, 9, 8]},
+               {"code": "EF", "corners": [6, 7, 11, 10]}, {"code": "GH", "corners": [9, 10, 14, 13]} ] })",
+                        "cross-suit");
+}
+const std::vector<std::array<int, 4>> kCross = {{1, 2, 6, 5}, {4, 5, 9, 8}, {6, 7, 11, 10}, {9, 10, 14, 13}};
+std::vector<Corner> CrossCorners() {
+  std::vector<Corner> c;
+  for (int k = 0; k < 16; ++k) c.push_back({20.0 * (k % 4), 20.0 * (k / 4), 1.0});
+  return c;
+}
+
+TEST(Labeling, SquareCompletionLabelsTheFourthCornerOfABlackSquare) {
+  const Suit suit = CrossSuit();
+  ASSERT_EQ(suit.squares().size(), 5u);
+  EXPECT_EQ(suit.squares()[4], (std::array<CornerId, 4>{5, 6, 10, 9}));
+  // AB and EF read: the black centre has corners 5, 6 and 10 labeled; 9 (det 9) is not.
+  const std::vector<QuadResult> reads = {Read(0, 0, "AB"), Read(2, 0, "EF")};
+  std::vector<Corner> corners = CrossCorners();
+  const Labels read_only = {{1, 1}, {2, 2}, {5, 5}, {6, 6}, {7, 7}, {10, 10}, {11, 11}};
+  EXPECT_EQ(LabelCorners(suit, kCross, reads, {}, corners).labels, read_only);
+  LabelingOptions o;
+  o.complete_tolerance = 0.25;
+  LabelingResult r = LabelCorners(suit, kCross, reads, o, corners);
+  Labels expected = read_only;
+  expected.insert(expected.begin() + 5, {9, 9});
+  EXPECT_EQ(r.labels, expected);
+  EXPECT_EQ(r.counts.completed, 1);
+  // One pass: det 9's new label completes nothing (CD and GH still have one labeled corner each),
+  // and the quads list only the reads.
+  EXPECT_EQ(r.quads.size(), 2u);
+  // 4 px from the prediction (0.2 of the side): still taken; 6 px (0.3): not.
+  corners[9].x += 4;
+  EXPECT_EQ(LabelCorners(suit, kCross, reads, o, corners).counts.completed, 1);
+  corners[9].x += 2;
+  EXPECT_EQ(LabelCorners(suit, kCross, reads, o, corners).labels, read_only);
+  corners = CrossCorners();
+  // A second detection within the isolation radius (0.7 x 20 = 14 px): neither is labeled.
+  corners.push_back({corners[9].x + 10, corners[9].y, 1.0});
+  r = LabelCorners(suit, kCross, reads, o, corners);
+  EXPECT_EQ(r.labels, read_only);
+  corners.back().x += 5;  // 15 px: outside it
+  EXPECT_EQ(LabelCorners(suit, kCross, reads, o, corners).counts.completed, 1);
+  corners = CrossCorners();
+  // A weak detection is not labeled.
+  corners[9].score = 0.5;
+  EXPECT_EQ(LabelCorners(suit, kCross, reads, o, corners).labels, read_only);
+  o.complete_min_score = 0.4;
+  EXPECT_EQ(LabelCorners(suit, kCross, reads, o, corners).counts.completed, 1);
+  // Without positions, or off: nothing added.
+  EXPECT_EQ(LabelCorners(suit, kCross, reads, o).labels, read_only);
+  o.complete_tolerance = 0;
+  EXPECT_EQ(LabelCorners(suit, kCross, reads, o, corners).labels, read_only);
+  // Bad values name the option.
+  std::string err;
+  o.complete_tolerance = 0.5;
+  EXPECT_FALSE(o.Check(&err));
+  EXPECT_NE(err.find("complete_tolerance"), std::string::npos);
+  o.complete_tolerance = 0.25;
+  o.complete_isolation = 0.2;
+  EXPECT_FALSE(o.Check(&err));
+  EXPECT_NE(err.find("complete_isolation"), std::string::npos);
+  o.complete_isolation = 0.7;
+  o.complete_min_score = NAN;
+  EXPECT_FALSE(o.Check(&err));
+  EXPECT_NE(err.find("complete_min_score"), std::string::npos);
+}
+
+TEST(Labeling, SquareCompletionSkipsFullSquaresAndSkewedQuadsCorners) {
+  const Suit suit = CrossSuit();
+  LabelingOptions o;
+  o.complete_tolerance = 0.25;
+  const std::vector<Corner> corners = CrossCorners();
+  // AB, CD and EF read: corners 5, 6, 9, 10 all labeled, nothing to complete.
+  LabelingResult r =
+      LabelCorners(suit, kCross, {Read(0, 0, "AB"), Read(1, 0, "CD"), Read(2, 0, "EF")}, o, corners);
+  EXPECT_EQ(r.counts.completed, 0);
+  EXPECT_EQ(r.labels.size(), 10u);
+  // A detection that labeled a skewed quad's corner alone is not completed: det 9 moved 5 px up
+  // (0.25 of the side) makes CD skewed; CD then loses its own corners 4, 8, 9 and det 9 takes no id.
+  // Without the skew check the same detection is completed (5 px = 0.25 of the side).
+  std::vector<Corner> moved = CrossCorners();
+  moved[9].y -= 5;
+  EXPECT_EQ(LabelCorners(suit, kCross, {Read(0, 0, "AB"), Read(2, 0, "EF")}, o, moved).counts.completed, 1);
+  o.max_skew = 0.2;
+  r = LabelCorners(suit, kCross, {Read(0, 0, "AB"), Read(1, 0, "CD"), Read(2, 0, "EF")}, o, moved);
+  EXPECT_EQ(r.counts.skewed_dropped, 3);
+  EXPECT_EQ(r.counts.completed, 0);
+  for (const auto& [det, id] : r.labels) EXPECT_NE(det, 9);
 }
 
 }  // namespace

@@ -156,7 +156,8 @@ std::string ImageResultToJson(const ImageResult& r, const std::string& image_pat
                  {"unconfirmed_reads", lc.unconfirmed_reads},
                  {"inferred_squares", lc.inferred_squares},
                  {"misread_squares", lc.misread_squares},
-                 {"skewed_dropped", lc.skewed_dropped}};
+                 {"skewed_dropped", lc.skewed_dropped},
+                 {"completed", lc.completed}};
   j["timings_ms"] = {{"read", r.timings.read_ms},
                      {"corners", r.timings.corners_ms},
                      {"quads", r.timings.quads_ms},
@@ -211,6 +212,7 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& src)
     r.labeling.counts.inferred_squares = c.value("inferred_squares", 0);
     r.labeling.counts.misread_squares = c.value("misread_squares", 0);
     r.labeling.counts.skewed_dropped = c.value("skewed_dropped", 0);
+    r.labeling.counts.completed = c.value("completed", 0);
     return r;
   } catch (const json::exception& e) {
     ThrowInputError(src, "", std::string("image result lacks a field: ") + e.what());

@@ -1,5 +1,7 @@
 #include "suit/suit.h"
 
+#include <algorithm>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <set>
 
@@ -157,7 +159,49 @@ Suit Suit::FromJson(const std::string& text, const std::string& src) {
       suit.adjacent_.push_back({a, b});
     }
   }
+  suit.DeriveSquares();
   return suit;
+}
+
+void Suit::DeriveSquares() {
+  squares_.clear();
+  for (const SuitCode& c : codes_) squares_.push_back(c.corners);
+  // Edge -> the white square it bounds; an edge of two white squares is not a checkerboard edge.
+  std::map<std::pair<int, int>, int> square_of_edge;
+  std::vector<std::vector<int>> neighbours(num_corners_);
+  for (size_t q = 0; q < codes_.size(); ++q) {
+    for (int i = 0; i < 4; ++i) {
+      const int a = codes_[q].corners[i], b = codes_[q].corners[(i + 1) % 4];
+      const auto [it, fresh] = square_of_edge.emplace(std::minmax(a, b), static_cast<int>(q));
+      if (!fresh) {
+        it->second = -1;
+        continue;
+      }
+      neighbours[a].push_back(b);
+      neighbours[b].push_back(a);
+    }
+  }
+  auto square = [&](int a, int b) {
+    const auto it = square_of_edge.find(std::minmax(a, b));
+    return it == square_of_edge.end() ? -1 : it->second;
+  };
+  // Each 4-cycle a-b-c-d once: a is its smallest id and b < d.
+  for (int a = 0; a < num_corners_; ++a) {
+    for (int b : neighbours[a]) {
+      if (b < a) continue;
+      for (int c : neighbours[b]) {
+        if (c <= a) continue;
+        for (int d : neighbours[c]) {
+          if (d <= b) continue;
+          const std::array<int, 4> sq{square(a, b), square(b, c), square(c, d), square(d, a)};
+          const std::set<int> distinct(sq.begin(), sq.end());
+          // -1: d-a is no edge; fewer than four squares: not a checkerboard cell.
+          if (distinct.count(-1) || distinct.size() != 4) continue;
+          squares_.push_back({a, b, c, d});
+        }
+      }
+    }
+  }
 }
 
 int Suit::CodeIndex(const std::string& code) const {

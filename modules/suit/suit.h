@@ -38,6 +38,12 @@ class Suit {
   int num_corners() const { return num_corners_; }
   const std::vector<SuitCode>& codes() const { return codes_; }
   const std::vector<std::array<int, 2>>& adjacent() const { return adjacent_; }
+  // Every square of the checkerboard, four corner ids in cyclic order: the white (code) squares
+  // first, in codes() order and corner order, then the black ones. A black square is a 4-cycle of
+  // corners whose four edges are edges of four different white squares (derived at load, so a
+  // suit file lists only the codes).
+  const std::vector<std::array<CornerId, 4>>& squares() const { return squares_; }
+  int num_white_squares() const { return static_cast<int>(codes_.size()); }
   double square_size_mm() const { return square_size_mm_; }
   // Rest positions (mm) if the file gives them for every corner.
   const std::optional<std::vector<Eigen::Vector3d>>& rest_positions() const { return rest_; }
@@ -57,12 +63,15 @@ class Suit {
   static std::string CornerName(CornerId id);
 
  private:
+  void DeriveSquares();
+
   std::string name_;
   std::string alphabet_;
   int num_corners_ = 0;
   double square_size_mm_ = 0;
   std::vector<SuitCode> codes_;
   std::vector<std::array<int, 2>> adjacent_;
+  std::vector<std::array<CornerId, 4>> squares_;
   std::optional<std::vector<Eigen::Vector3d>> rest_;
   std::unordered_map<std::string, int> code_index_;
 };

@@ -71,6 +71,44 @@ TEST(Suit, ReadsAValidSuit) {
   EXPECT_EQ(s.adjacent()[1], (std::array<int, 2>{1, 2}));
 }
 
+// A 5 x 5 checkerboard of 6 x 6 corners (id 6 r + c), white where r + c is even, each code
+// starting at a different corner (the code's orientation does not matter to the squares).
+TEST(Suit, DerivesTheBlackSquaresBetweenFourWhiteOnes) {
+  std::string codes;
+  const std::string alphabet = "ABCDEFGHIJKLM";
+  int n = 0;
+  for (int r = 0; r < 5; ++r) {
+    for (int c = 0; c < 5; ++c) {
+      if ((r + c) % 2) continue;
+      const int tl = 6 * r + c;
+      const std::array<int, 4> cyc{tl, tl + 1, tl + 7, tl + 6};
+      std::string ids;
+      for (int i = 0; i < 4; ++i) {
+        if (i) ids += ',';
+        ids += std::to_string(cyc[(n + i) % 4]);
+      }
+      const std::string code{alphabet[n / 13], alphabet[n % 13]};
+      if (!codes.empty()) codes += ',';
+      codes += R"({"code": ")" + code + R"(", "corners": [)" + ids + "]}";
+      ++n;
+    }
+  }
+  const Suit s = Suit::FromJson(R"({"format": "suitcap.suit", "version": 1, "name": "board", "alphabet": ")" +
+                                    alphabet + R"(", "num_corners": 36, "codes": [)" + codes + "]}",
+                                "board.json");
+  ASSERT_EQ(s.codes().size(), 13u);
+  // The white squares as listed, then the black ones with a white square on each side: cells
+  // (1, 2), (2, 1), (2, 3), (3, 2); the black cells on the border have an open side.
+  ASSERT_EQ(s.squares().size(), 13u + 4u);
+  for (size_t q = 0; q < 13; ++q) EXPECT_EQ(s.squares()[q], s.codes()[q].corners);
+  std::vector<std::array<CornerId, 4>> black(s.squares().begin() + 13, s.squares().end());
+  const std::vector<std::array<CornerId, 4>> expected = {
+      {8, 9, 15, 14}, {13, 14, 20, 19}, {15, 16, 22, 21}, {20, 21, 27, 26}};
+  EXPECT_EQ(black, expected);
+  // A suit of diagonal squares only (sharing corners, no edges) has no black square.
+  EXPECT_EQ(Parse(ValidSuit()).squares().size(), Parse(ValidSuit()).codes().size());
+}
+
 TEST(Suit, LabelIsTheLabelingFunction) {
   const Suit s = Parse(ValidSuit());
   // l(code, i_q) = corners[i_q] of that code (clockwise from its top-left).

@@ -269,7 +269,9 @@ def test_shipped_models_cpp_equals_python(heldout_capture, optimize):
 # Session 11 (RecogNet on the 64 training captures' squares): measured 0.791 (1022 / 1292), 4 scorer's wrong and
 # 0 wrong ids. The bound stays; over labelbench the labeled fraction rose (0.758 -> 0.762) and the
 # wrong ids fell (48 -> 41) (docs/cnn.md "Session 11").
-HELDOUT_MIN_LABELED_FRACTION = 0.78  # measured 0.791 (1022 / 1292); session 10's models 0.796, session 9's 0.786
+# Session 12 (labeling.complete_tolerance 0.08, square completion): measured 0.801 (1035 / 1292), 4 scorer's wrong
+# (the same four) and 0 wrong ids; the labeled-fraction bound rose from 0.78.
+HELDOUT_MIN_LABELED_FRACTION = 0.79  # measured 0.801 (1035 / 1292) with square completion; 0.791 without it
 HELDOUT_MAX_WRONG_IDS = 0  # labels naming a suit corner that is not there: measured 0
 HELDOUT_MAX_WRONG_LABELS = 4  # the scorer's count, mislocated ones included: measured 4 (one corner, right id)
 
