@@ -72,9 +72,11 @@ def test_vertices_and_shapes(case):
     assert m.triangles.min() >= 0 and m.triangles.max() < n + e
     # the corners are the truth's rest corners (fabric points on the true phenotype)
     np.testing.assert_allclose(m.vertices_mm[:n], case["rest"], atol=1e-3)
-    # the added vertices sit where extra_face/extra_bary say, on covered faces
+    # the added vertices sit where extra_face/extra_bary say, on covered faces (to 1e-9 mm: a coordinate near 0 differs
+    # by rounding, 1.7e-15 against 1.8e-16, with the summation order of einsum on some CPUs)
     anny, faces = case["anny"], case["faces"]
-    np.testing.assert_allclose(np.einsum("ek,ekc->ec", m.extra_bary, anny[faces[m.extra_face]]), m.vertices_mm[n:])
+    bary_xyz = np.einsum("ek,ekc->ec", m.extra_bary, anny[faces[m.extra_face]])
+    np.testing.assert_allclose(bary_xyz, m.vertices_mm[n:], rtol=1e-7, atol=1e-9)
     np.testing.assert_allclose(m.extra_bary.sum(1), 1)
     assert case["covered"][m.extra_face].all()
     # ... and away from the corners: >= 0.7 spacing along the surface; Euclidean, measured (seed 3): 99 % of
