@@ -43,7 +43,6 @@ class Suit {
   // corners whose four edges are edges of four different white squares (derived at load, so a
   // suit file lists only the codes).
   const std::vector<std::array<CornerId, 4>>& squares() const { return squares_; }
-  int num_white_squares() const { return static_cast<int>(codes_.size()); }
   double square_size_mm() const { return square_size_mm_; }
   // Rest positions (mm) if the file gives them for every corner.
   const std::optional<std::vector<Eigen::Vector3d>>& rest_positions() const { return rest_; }
