@@ -160,7 +160,10 @@ CandidateQuads GenerateCandidateQuads(const cv::Mat& grey, const std::vector<Cor
   for (int s = 0; s < n; ++s) {
     const cv::Point2d ps(corners[s].x, corners[s].y);
     within(coarse, ps, o.max_edge_px, s, &near);
-    if (near.size() < 3) continue;
+    // Two edge neighbours are enough: the opposite corner is searched on its
+    // own, and a square's diagonal is longer than max_edge_px whenever its
+    // sides exceed max_edge_px / sqrt(2).
+    if (near.size() < 2) continue;
     for (size_t ia = 0; ia < near.size(); ++ia) {
       const cv::Point2d pa(corners[near[ia]].x, corners[near[ia]].y);
       const cv::Point2d ea = pa - ps;

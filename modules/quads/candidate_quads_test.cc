@@ -190,6 +190,34 @@ TEST(CandidateQuads, FindsEveryInnerWhiteSquareAndNoDistractor) {
   EXPECT_GT(cq.counts.geometric, cq.counts.accepted) << "the distractor twins must reach the image tests";
 }
 
+TEST(CandidateQuads, FindsALoneSquareWhoseDiagonalExceedsTheEdgeLimit) {
+  // A square at a silhouette: only its own four corners were detected, and
+  // its diagonal (~35 px) is longer than max_edge_px (30) while its sides
+  // (~25 px) are not. The seed then has just its two edge neighbours within
+  // max_edge_px; the opposite corner is found near their parallelogram.
+  const Board b = MakeBoard(3);
+  const auto squares = InnerWhiteSquares();
+  CandidateQuadOptions opts;
+  opts.max_edge_px = 30;
+  for (const auto& sq : squares) {
+    std::vector<Corner> four;
+    for (const auto& g : sq) four.push_back(b.corners[b.index.at(g)]);
+    double side_max = 0, diag_min = 1e9;
+    for (int t = 0; t < 4; ++t) {
+      side_max = std::max(side_max, std::hypot(four[t].x - four[(t + 1) % 4].x, four[t].y - four[(t + 1) % 4].y));
+    }
+    for (int t = 0; t < 2; ++t) {
+      diag_min = std::min(diag_min, std::hypot(four[t].x - four[t + 2].x, four[t].y - four[t + 2].y));
+    }
+    ASSERT_LT(side_max, opts.max_edge_px);
+    ASSERT_GT(diag_min, opts.max_edge_px);
+    const CandidateQuads cq = GenerateCandidateQuads(b.grey, four, opts);
+    ASSERT_EQ(cq.corners.size(), 1u) << "white square with top-left grid point " << sq[0].first << ","
+                                     << sq[0].second;
+    EXPECT_EQ(Sorted(cq.corners[0]), (std::array<int, 4>{0, 1, 2, 3}));
+  }
+}
+
 TEST(CandidateQuads, NmsAndCornerProbesEachRejectDistractors) {
   // The distractors are real competition: with both image-based rejections
   // off, quads through them are accepted; each rejection alone removes some
