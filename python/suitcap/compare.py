@@ -298,17 +298,18 @@ class _CandidateLabels:
             self.pix.append(img)
 
 
-def label_candidates(grey, truth: dict, corners: np.ndarray, pixels: np.ndarray):
+def label_candidates(grey, truth: dict, corners: np.ndarray, pixels: np.ndarray, options=()):
     """Per candidate: upright orientation 0..3 (valid), −1 (invalid) or −2 (ignored), and the truth code.
 
     The labeling is ``quaddata.image_samples`` (the training data's); it generates the candidates
-    itself with the default options, so its candidates are checked to be exactly ``pixels``.
+    itself with the ``candidate_quads`` ``options`` that made ``pixels`` (name, value strings), and its
+    candidates are checked to be exactly ``pixels``.
     """
     from .cnn import quaddata
 
     sink = _CandidateLabels()
     counts = quaddata.image_samples(
-        grey, _labeling_truth(truth), corners, np.random.default_rng(0), sink, _CANDIDATE_SRC
+        grey, _labeling_truth(truth), corners, np.random.default_rng(0), sink, _CANDIDATE_SRC, options
     )
     same = counts["candidates"] == len(pixels) and (
         len(pixels) == 0 or np.array_equal(np.stack(sink.pix), pixels[:, 0])
@@ -316,8 +317,8 @@ def label_candidates(grey, truth: dict, corners: np.ndarray, pixels: np.ndarray)
     if not same:
         raise CompareError(
             "--base-config",
-            "its candidate_quads options give other candidates than the defaults the truth labeling "
-            "(suitcap.cnn.quaddata) uses; compare needs the default candidate_quads options",
+            "the candidates to label are not the ones its candidate_quads options make "
+            "(suitcap.cnn.quaddata's generator)",
         )
     return np.array(sink.label, np.int64), sink.code
 
@@ -613,7 +614,7 @@ def compare(
                     _, pixels, _ = _core.candidate_quads(grey, [tuple(x) for x in base_corners[:, :2]], cq_opts)
                 except _core.Error as e:
                     raise CompareError("--base-config", f"candidate_quads: {e}") from None
-                labels, codes = label_candidates(grey, truth, base_corners, pixels)
+                labels, codes = label_candidates(grey, truth, base_corners, pixels, cq_opts)
                 for c, p in cls_p.items():
                     if k == 0 and len(pixels):
                         p.classify_quads(pixels[:WARMUP_QUADS])

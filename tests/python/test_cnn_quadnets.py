@@ -323,6 +323,25 @@ def test_losses_account_for_every_visible_corner(heldout_capture):
     assert res["counts"]["not_detected"] < 0.05 * res["visible"]
 
 
+def test_candidate_labels_follow_the_config_options(heldout_capture):
+    """compare and losses label the candidates of their config's candidate_quads options; candidates made
+    with other options than the labeling's are an error, not silently mislabeled."""
+    from suitcap import compare
+
+    core, pipe = _shipped()
+    _, _, grey, truth = next(iter(_images(heldout_capture)))
+    corners = np.array(pipe.detect_corners(grey), np.float64).reshape(-1, 3)
+    xy = [tuple(c[:2]) for c in corners]
+    loose = [("min_contrast", "0"), ("check_corners", "false")]
+    _, px_loose, _ = core.candidate_quads(grey, xy, loose)
+    _, px_default, _ = core.candidate_quads(grey, xy)
+    assert len(px_loose) > len(px_default)
+    labels, codes = compare.label_candidates(grey, truth, corners, px_loose, loose)
+    assert len(labels) == len(codes) == len(px_loose) and (labels >= 0).any()
+    with pytest.raises(compare.CompareError, match="candidate_quads options"):
+        compare.label_candidates(grey, truth, corners, px_loose)
+
+
 def test_annotated_images_give_the_same_quad_samples(train_capture, tmp_path):
     """The human-annotation path (suitcap.annotation files) feeds quaddata like the studio truth does."""
     from suitcap.cnn import annotations

@@ -32,8 +32,9 @@ CLASSES = ("labeled", "not_detected", "no_full_square", "no_valid_candidate", "c
 MATCH_PX = 1.5
 
 
-def image_losses(core, pipe, suit, grey, truth: dict) -> Counter:
-    """The classes of the visible corners of one image (see the module docstring)."""
+def image_losses(core, pipe, suit, grey, truth: dict, options=()) -> Counter:
+    """The classes of the visible corners of one image (see the module docstring). ``options``: the
+    config's ``candidate_quads`` options as (name, value) strings."""
     from suitcap import compare
 
     t = compare._labeling_truth(truth)
@@ -48,8 +49,8 @@ def image_losses(core, pipe, suit, grey, truth: dict) -> Counter:
         for i in np.flatnonzero(d.min(1) <= MATCH_PX):
             match[int(i)] = int(ids[d[i].argmin()])
     labeled = {cid for ci, cid in r["labels"] if match.get(int(ci)) == cid}
-    cands, pixels, _ = core.candidate_quads(grey, [tuple(p) for p in det])
-    labels, _codes = compare.label_candidates(grey, truth, det, pixels) if len(det) else (np.zeros(0, int), [])
+    cands, pixels, _ = core.candidate_quads(grey, [tuple(p) for p in det], list(options))
+    labels, _codes = compare.label_candidates(grey, truth, det, pixels, options) if len(det) else (np.zeros(0, int), [])
     returned = {int(q[0]) for q in pipe.classify_quads(pixels)} if len(pixels) else set()
     in_valid, in_returned = set(), set()
     for k, q in enumerate(cands):
@@ -77,6 +78,19 @@ def image_losses(core, pipe, suit, grey, truth: dict) -> Counter:
     return out
 
 
+def candidate_options(config: Path) -> list[tuple[str, str]]:
+    """The ``candidate_quads`` block of a config as (name, value) strings (the pipeline's candidates)."""
+    import yaml
+
+    from suitcap import compare
+
+    doc = yaml.safe_load(Path(config).read_text(encoding="utf-8")) or {}
+    blk = doc.get("candidate_quads") or {}
+    if not isinstance(blk, dict):
+        raise SystemExit(f"{config}: block 'candidate_quads' is not a mapping")
+    return [(str(k), compare._yaml_scalar(v)) for k, v in blk.items()]
+
+
 def run(config: Path, captures: list[Path], every: int = 4, progress=True) -> dict:
     import cv2
 
@@ -85,6 +99,7 @@ def run(config: Path, captures: list[Path], every: int = 4, progress=True) -> di
 
     core = suitcap.core()
     pipe = core.Pipeline(str(config), [], list(suitcap.plugin_dirs()))
+    options = candidate_options(config)
     total = Counter()
     for cap in captures:
         suit = core.Suit.from_file(str(Path(cap) / "suit.json"))
@@ -93,7 +108,7 @@ def run(config: Path, captures: list[Path], every: int = 4, progress=True) -> di
             grey = cv2.imread(im["image"], cv2.IMREAD_GRAYSCALE)
             if grey is None:
                 raise SystemExit(f"{im['image']}: cannot read the image")
-            total += image_losses(core, pipe, suit, grey, json.loads(Path(im["truth"]).read_text()))
+            total += image_losses(core, pipe, suit, grey, json.loads(Path(im["truth"]).read_text()), options)
             if progress and (k + 1) % 16 == 0:
                 print(f"[losses] {cap}: {k + 1}/{len(images)} images", file=sys.stderr, flush=True)
     n = sum(total.values())

@@ -94,8 +94,9 @@ class _Sink:
         tmp.replace(path)
 
 
-def image_samples(grey8, truth: dict, corners: np.ndarray, rng: np.random.Generator, sink: _Sink, src: str):
-    """Steps 1–4 for one image; returns per-image counts."""
+def image_samples(grey8, truth: dict, corners: np.ndarray, rng: np.random.Generator, sink: _Sink, src: str, options=()):
+    """Steps 1–4 for one image; returns per-image counts. ``options``: ``candidate_quads`` options as
+    (name, value) strings (the training data uses the defaults; ``suitcap compare`` passes its config's)."""
     from suitcap import _core
 
     tids = np.array([c["id"] for c in truth["corners"] if c["state"] != "hidden"], np.int64)
@@ -103,7 +104,7 @@ def image_samples(grey8, truth: dict, corners: np.ndarray, rng: np.random.Genera
     visible_xy = {c["id"]: np.array(c["xy"]) for c in truth["corners"] if c["state"] == "visible"}
     squares = {frozenset(s["corners"]): s for s in truth["squares"] if s.get("code")}
     counts = {"candidates": 0, "positive": 0, "negative": 0, "ignored": 0, "truth_positive": 0, "displaced": 0}
-    quads, pixels, _ = _core.candidate_quads(grey8, [tuple(c[:2]) for c in corners])
+    quads, pixels, _ = _core.candidate_quads(grey8, [tuple(c[:2]) for c in corners], list(options))
     counts["candidates"] = len(quads)
     det_id = np.full(len(corners), -1, np.int64)
     det_err = np.full(len(corners), np.inf)
