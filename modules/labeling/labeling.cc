@@ -1,6 +1,7 @@
 #include "labeling/labeling.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <map>
 #include <set>
@@ -42,6 +43,10 @@ bool LabelingOptions::Check(std::string* error) const {
     *error = "'complete_min_score': must be in [0, 1]";
     return false;
   }
+  if (!(min_symmetry >= -1 && min_symmetry <= 1)) {
+    *error = "'min_symmetry': must be in [-1, 1] (-1: off)";
+    return false;
+  }
   return true;
 }
 
@@ -68,7 +73,10 @@ OptionBinder<LabelingOptions> LabelingOptions::Binder() {
            "detection within this part of the side of c_prev + c_next - c_opposite (0: off)")
       .Add("complete_isolation", &LabelingOptions::complete_isolation,
            "... and the only detection within this part of the side")
-      .Add("complete_min_score", &LabelingOptions::complete_min_score, "... and scoring at least this");
+      .Add("complete_min_score", &LabelingOptions::complete_min_score, "... and scoring at least this")
+      .Add("min_symmetry", &LabelingOptions::min_symmetry,
+           "drop the labels one quad alone gave where the image is less point symmetric about the corner "
+           "than this (the correlation of rings around it with their half turn; -1: off)");
   return b;
 }
 
@@ -451,6 +459,69 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
   std::sort(out.quads.begin(), out.quads.end(),
             [](const AcceptedQuad& a, const AcceptedQuad& b) { return a.candidate < b.candidate; });
   return out;
+}
+
+double CornerSymmetry(const cv::Mat& grey, double x, double y, double side) {
+  CV_Assert(grey.type() == CV_8UC1 && !grey.empty());
+  constexpr int kAngles = 32;
+  constexpr double kRadii[3] = {0.15, 0.22, 0.3};
+  constexpr double kPi = 3.14159265358979323846;
+  const auto sample = [&](double sx, double sy) {
+    sx = std::clamp(sx, 0.0, grey.cols - 1.0);
+    sy = std::clamp(sy, 0.0, grey.rows - 1.0);
+    const int x0 = static_cast<int>(sx), y0 = static_cast<int>(sy);
+    const int x1 = std::min(x0 + 1, grey.cols - 1), y1 = std::min(y0 + 1, grey.rows - 1);
+    const double fx = sx - x0, fy = sy - y0;
+    const uint8_t* r0 = grey.ptr<uint8_t>(y0);
+    const uint8_t* r1 = grey.ptr<uint8_t>(y1);
+    return (1 - fy) * ((1 - fx) * r0[x0] + fx * r0[x1]) + fy * ((1 - fx) * r1[x0] + fx * r1[x1]);
+  };
+  double num = 0, den_a = 0, den_b = 0;
+  for (double rr : kRadii) {
+    std::array<double, kAngles> ring;
+    double mean = 0;
+    for (int k = 0; k < kAngles; ++k) {
+      const double a = 2 * kPi * k / kAngles;
+      ring[k] = sample(x + rr * side * std::cos(a), y + rr * side * std::sin(a));
+      mean += ring[k] / kAngles;
+    }
+    for (int k = 0; k < kAngles; ++k) {
+      const double u = ring[k] - mean, v = ring[(k + kAngles / 2) % kAngles] - mean;
+      num += u * v;
+      den_a += u * u;
+      den_b += v * v;
+    }
+  }
+  const double den = std::sqrt(den_a * den_b);
+  return den > 1e-9 ? num / den : 0.0;
+}
+
+void DropAsymmetricLabels(const cv::Mat& grey, const std::vector<Corner>& corners,
+                          const LabelingOptions& options, LabelingResult* result) {
+  if (options.min_symmetry <= -1 || result->labels.empty()) return;
+  std::map<int, std::vector<int>> quads_of;  // detection -> labeling quads containing it
+  for (int k = 0; k < static_cast<int>(result->quads.size()); ++k) {
+    for (int d : result->quads[k].corners) quads_of[d].push_back(k);
+  }
+  std::vector<std::pair<int, int>> kept;
+  kept.reserve(result->labels.size());
+  for (const auto& [det, id] : result->labels) {
+    const auto it = quads_of.find(det);
+    if (it != quads_of.end() && it->second.size() == 1) {
+      const std::array<int, 4>& q = result->quads[it->second[0]].corners;
+      double side = 0;
+      for (int t = 0; t < 4; ++t) {
+        const Corner &a = corners[q[t]], &b = corners[q[(t + 1) % 4]];
+        side += 0.25 * std::hypot(a.x - b.x, a.y - b.y);
+      }
+      if (CornerSymmetry(grey, corners[det].x, corners[det].y, side) < options.min_symmetry) {
+        ++result->counts.asymmetric_dropped;
+        continue;
+      }
+    }
+    kept.emplace_back(det, id);
+  }
+  result->labels = std::move(kept);
 }
 
 }  // namespace suitcap

@@ -82,6 +82,12 @@ struct LabelingOptions {
   double complete_tolerance = 0.0;
   double complete_isolation = 0.7;
   double complete_min_score = 0.95;
+  // Point symmetry (DropAsymmetricLabels, after LabelCorners): an X-junction of the checkerboard looks
+  // the same turned by half a turn about it. A false corner where an occluding contour cuts a square's
+  // edge does not, and the quad through it is often still close to a parallelogram (max_skew misses
+  // it). Labels that one quad alone gave are dropped when CornerSymmetry at that quad's mean side is
+  // below this. -1 = off (a correlation is never below -1).
+  double min_symmetry = -1.0;
 
   bool Check(std::string* error) const;
   static OptionBinder<LabelingOptions> Binder();
@@ -111,6 +117,7 @@ struct LabelingCounts {
   int misread_squares = 0;        // ... of them, squares whose unsure read the labels contradicted
   int skewed_dropped = 0;         // labels dropped by max_skew
   int completed = 0;              // labels added by square completion
+  int asymmetric_dropped = 0;     // labels dropped by min_symmetry (DropAsymmetricLabels)
 };
 
 struct LabelingResult {
@@ -126,5 +133,18 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
 
 // |c0 + c2 - c1 - c3| / mean side of the quad `q` (detection indices into `corners`).
 double QuadSkew(const std::vector<Corner>& corners, const std::array<int, 4>& q);
+
+// How point symmetric the image is about (x, y): the correlation of three rings of 32 bilinear samples
+// (radii 0.15, 0.22 and 0.3 x `side`, each ring's mean removed) with the same rings turned by half a
+// turn. About 1 at an X-junction, near 0 or below where the pattern on one side of the point is not the
+// other side's. Samples outside the image are clamped to its border. 0 for a flat patch.
+double CornerSymmetry(const cv::Mat& grey, double x, double y, double side);
+
+// The min_symmetry step: drops the labels of detections that exactly one of result->quads contains and
+// whose CornerSymmetry at that quad's mean side is below options.min_symmetry (counted in
+// asymmetric_dropped). Corners two quads agree on and completed corners (no quad) are kept. No-op
+// when min_symmetry <= -1. `grey`: the 8-bit image the corners were detected in.
+void DropAsymmetricLabels(const cv::Mat& grey, const std::vector<Corner>& corners,
+                          const LabelingOptions& options, LabelingResult* result);
 
 }  // namespace suitcap

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <opencv2/imgproc.hpp>
 #include <string>
 #include <utility>
 #include <vector>
@@ -479,7 +480,7 @@ TEST(LabelingOptions, CheckAndBinder) {
   // The binder exposes the options with their defaults (parsing through it
   // is tested with the config, modules/pipeline/config_test.cc).
   const std::vector<OptionDesc> d = LabelingOptions::Binder().Describe();
-  ASSERT_EQ(d.size(), 10u);
+  ASSERT_EQ(d.size(), 11u);
   EXPECT_EQ(d[0].name, "min_confidence");
   EXPECT_EQ(d[0].type, OptionType::kDouble);
   EXPECT_EQ(d[0].default_value, "0");
@@ -502,6 +503,14 @@ TEST(LabelingOptions, CheckAndBinder) {
   EXPECT_EQ(d[8].default_value, "0.7");
   EXPECT_EQ(d[9].name, "complete_min_score");
   EXPECT_EQ(d[9].default_value, "0.95");
+  EXPECT_EQ(d[10].name, "min_symmetry");
+  EXPECT_EQ(d[10].default_value, "-1");
+  bad = LabelingOptions();
+  bad.min_symmetry = 1.5;
+  EXPECT_FALSE(bad.Check(&error));
+  EXPECT_NE(error.find("'min_symmetry'"), std::string::npos) << error;
+  bad.min_symmetry = -1.01;
+  EXPECT_FALSE(bad.Check(&error));
 }
 
 // Detections at their grid positions (20 px squares), numbered as above.
@@ -646,6 +655,79 @@ TEST(Labeling, SquareCompletionSkipsFullSquaresAndSkewedQuadsCorners) {
   EXPECT_EQ(r.counts.skewed_dropped, 3);
   EXPECT_EQ(r.counts.completed, 0);
   for (const auto& [det, id] : r.labels) EXPECT_NE(det, 9);
+}
+
+// A checkerboard of 20 px squares whose grid point (i, j) sits at (9.5 + 20 i, 9.5 + 20 j) (pixel
+// centres are integers); square (i, j) is white when i + j is even. Anti-aliased by rendering at 4x and
+// averaging, then blurred a little as a lens does.
+cv::Mat BoardImage(int cols, int rows) {
+  constexpr int kSs = 4, kSq = 20, kOff = 10;
+  cv::Mat big((2 * kOff + rows * kSq) * kSs, (2 * kOff + cols * kSq) * kSs, CV_8UC1, cv::Scalar(128));
+  for (int j = 0; j < rows; ++j) {
+    for (int i = 0; i < cols; ++i) {
+      big(cv::Rect((kOff + i * kSq) * kSs, (kOff + j * kSq) * kSs, kSq * kSs, kSq * kSs))
+          .setTo((i + j) % 2 == 0 ? 230 : 25);
+    }
+  }
+  cv::Mat out;
+  cv::resize(big, out, cv::Size(big.cols / kSs, big.rows / kSs), 0, 0, cv::INTER_AREA);
+  cv::GaussianBlur(out, out, cv::Size(0, 0), 0.8);
+  return out;
+}
+
+// An occluder (a flat grey surface) in front of the left half of the neighbourhood of (x, y): the
+// detection there is a junction of the occluding contour with the board's edges, not an X-junction.
+void Occlude(cv::Mat* img, double x, double y) {
+  const cv::Point2d tl(x - 12, y - 9);
+  (*img)(cv::Rect(cv::Point(cvRound(tl.x), cvRound(tl.y)), cv::Size(12, 18))).setTo(60);
+}
+
+TEST(CornerSymmetry, XJunctionsAreSymmetricOccludedOnesAndFlatPatchesAreNot) {
+  cv::Mat img = BoardImage(4, 4);
+  for (int i = 1; i < 4; ++i) {
+    for (int j = 1; j < 4; ++j) {
+      EXPECT_GT(CornerSymmetry(img, 9.5 + 20 * i, 9.5 + 20 * j, 20), 0.99) << i << "," << j;
+      // A detection 0.36 px off (the samples are bilinear) is still far above 0.
+      EXPECT_GT(CornerSymmetry(img, 9.5 + 20 * i + 0.3, 9.5 + 20 * j - 0.2, 20), 0.9) << i << "," << j;
+    }
+  }
+  Occlude(&img, 49.5, 49.5);
+  EXPECT_LT(CornerSymmetry(img, 49.5, 49.5, 20), 0.0);
+  const cv::Mat flat(40, 40, CV_8UC1, cv::Scalar(100));
+  EXPECT_EQ(CornerSymmetry(flat, 20, 20, 20), 0.0);
+  // Rings leaving the image are clamped, not read out of bounds.
+  EXPECT_TRUE(std::isfinite(CornerSymmetry(img, 0.5, 0.5, 40)));
+}
+
+TEST(Labeling, MinSymmetryDropsOnlyAsymmetricCornersOneQuadGave) {
+  cv::Mat img = BoardImage(6, 5);
+  const auto g = [](int i, int j) { return Corner{9.5 + 20 * i, 9.5 + 20 * j, 1.0}; };
+  // Detections: white square (1, 1) = 0 1 2 3, white square (2, 2) = 2 4 5 6 sharing detection 2, and
+  // detection 7 labeled by no quad (as square completion labels).
+  const std::vector<Corner> corners = {g(1, 1), g(2, 1), g(2, 2), g(1, 2),
+                                       g(3, 2), g(3, 3), g(2, 3), g(4, 4)};
+  Occlude(&img, corners[5].x, corners[5].y);  // one quad's corner
+  Occlude(&img, corners[2].x, corners[2].y);  // the shared corner
+  Occlude(&img, corners[7].x, corners[7].y);  // the completed one
+  LabelingResult r;
+  r.quads.resize(2);
+  r.quads[0].corners = {0, 1, 2, 3};
+  r.quads[1].corners = {2, 4, 5, 6};
+  for (int d = 0; d < 8; ++d) r.labels.emplace_back(d, 100 + d);
+  const LabelingResult before = r;
+
+  LabelingOptions off;  // min_symmetry -1
+  DropAsymmetricLabels(img, corners, off, &r);
+  EXPECT_EQ(r.labels, before.labels);
+  EXPECT_EQ(r.counts.asymmetric_dropped, 0);
+
+  LabelingOptions on;
+  on.min_symmetry = 0.0;
+  DropAsymmetricLabels(img, corners, on, &r);
+  std::vector<std::pair<int, int>> want = before.labels;
+  want.erase(want.begin() + 5);
+  EXPECT_EQ(r.labels, want);
+  EXPECT_EQ(r.counts.asymmetric_dropped, 1);
 }
 
 }  // namespace

@@ -82,6 +82,7 @@ ImageResult Pipeline::ProcessImage(Worker& w, const cv::Mat& grey, const Suit& s
       cands.corners.empty() ? std::vector<QuadResult>{} : w.quad_classifier->Classify(cands.view());
   auto t3 = Clock::now();
   r.labeling = LabelCorners(suit, cands.corners, accepted, config_.labeling, r.corners);
+  DropAsymmetricLabels(grey, r.corners, config_.labeling, &r.labeling);
   auto t4 = Clock::now();
   r.timings.corners_ms = Ms(t0, t1);
   r.timings.quads_ms = Ms(t1, t2);
@@ -157,7 +158,8 @@ std::string ImageResultToJson(const ImageResult& r, const std::string& image_pat
                  {"inferred_squares", lc.inferred_squares},
                  {"misread_squares", lc.misread_squares},
                  {"skewed_dropped", lc.skewed_dropped},
-                 {"completed", lc.completed}};
+                 {"completed", lc.completed},
+                 {"asymmetric_dropped", lc.asymmetric_dropped}};
   j["timings_ms"] = {{"read", r.timings.read_ms},
                      {"corners", r.timings.corners_ms},
                      {"quads", r.timings.quads_ms},
@@ -213,6 +215,7 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& src)
     r.labeling.counts.misread_squares = c.value("misread_squares", 0);
     r.labeling.counts.skewed_dropped = c.value("skewed_dropped", 0);
     r.labeling.counts.completed = c.value("completed", 0);
+    r.labeling.counts.asymmetric_dropped = c.value("asymmetric_dropped", 0);
     return r;
   } catch (const json::exception& e) {
     ThrowInputError(src, "", std::string("image result lacks a field: ") + e.what());

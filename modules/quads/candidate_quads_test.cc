@@ -204,7 +204,8 @@ TEST(CandidateQuads, FindsALoneSquareWhoseDiagonalExceedsTheEdgeLimit) {
     for (const auto& g : sq) four.push_back(b.corners[b.index.at(g)]);
     double side_max = 0, diag_min = 1e9;
     for (int t = 0; t < 4; ++t) {
-      side_max = std::max(side_max, std::hypot(four[t].x - four[(t + 1) % 4].x, four[t].y - four[(t + 1) % 4].y));
+      side_max =
+          std::max(side_max, std::hypot(four[t].x - four[(t + 1) % 4].x, four[t].y - four[(t + 1) % 4].y));
     }
     for (int t = 0; t < 2; ++t) {
       diag_min = std::min(diag_min, std::hypot(four[t].x - four[t + 2].x, four[t].y - four[t + 2].y));

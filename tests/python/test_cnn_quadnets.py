@@ -271,7 +271,10 @@ def test_shipped_models_cpp_equals_python(heldout_capture, optimize):
 # wrong ids fell (48 -> 41) (docs/cnn.md "Session 11").
 # Session 12 (labeling.complete_tolerance 0.08, square completion): measured 0.801 (1035 / 1292), 4 scorer's wrong
 # (the same four) and 0 wrong ids; the labeled-fraction bound rose from 0.78.
-HELDOUT_MIN_LABELED_FRACTION = 0.79  # measured 0.801 (1035 / 1292) with square completion; 0.791 without it
+# Session 13 (labeling.min_symmetry 0; the candidate generator's lone-square fix changes nothing here): measured
+# 0.798 (1031 / 1292), the same 4 scorer's wrong and 0 wrong ids. The bound stays; over labelbench the scorer's
+# wrong labels fell from 267 to 196 and the wrong ids from 41 to 25 (docs/cnn.md "Session 13").
+HELDOUT_MIN_LABELED_FRACTION = 0.79  # measured 0.798 (1031 / 1292); 0.801 without min_symmetry
 HELDOUT_MAX_WRONG_IDS = 0  # labels naming a suit corner that is not there: measured 0
 HELDOUT_MAX_WRONG_LABELS = 4  # the scorer's count, mislocated ones included: measured 4 (one corner, right id)
 
