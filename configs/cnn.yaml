@@ -50,9 +50,9 @@ labeling:
   # c_prev + c_next - c_opposite, within 0.08 of the side, alone within 0.7 of it and scoring >= 0.95; it reaches
   # corners whose two white squares are both cut by a silhouette (docs/cnn.md "Square completion").
   complete_tolerance: 0.08
-  # A label only one quad gave is dropped where the image is not point symmetric about the corner (rings around it
-  # correlate below 0 with their half turn): a false corner where an occluding contour cuts the square's edge, which
-  # max_skew misses when the quad stays nearly square (docs/cnn.md "Session 13").
+  # A label only one quad gave, or square completion gave, is dropped where the image is not point symmetric about
+  # the corner (rings around it correlate below 0 with their half turn): a false corner where an occluding contour
+  # cuts the square's edge, which max_skew misses when the quad stays nearly square (docs/cnn.md "Session 13").
   min_symmetry: 0
 triangulator:
   plugin: ransac

@@ -75,7 +75,8 @@ OptionBinder<LabelingOptions> LabelingOptions::Binder() {
            "... and the only detection within this part of the side")
       .Add("complete_min_score", &LabelingOptions::complete_min_score, "... and scoring at least this")
       .Add("min_symmetry", &LabelingOptions::min_symmetry,
-           "drop the labels one quad alone gave where the image is less point symmetric about the corner "
+           "drop the labels one quad alone (or square completion) gave where the image is less point "
+           "symmetric about the corner "
            "than this (the correlation of rings around it with their half turn; -1: off)");
   return b;
 }
@@ -120,7 +121,8 @@ std::vector<std::pair<int, int>> CompleteSquares(const Suit& suit, const std::ve
                                                  const std::vector<std::pair<int, int>>& labels,
                                                  const LabelingOptions& options, const std::set<int>& blocked,
                                                  const std::set<int>& blocked_ids,
-                                                 const std::set<int>& skewed) {
+                                                 const std::set<int>& skewed,
+                                                 std::map<int, double>* side_of) {
   std::map<int, int> det_of, id_of;
   for (const auto& [det, id] : labels) {
     det_of[id] = det;
@@ -128,6 +130,7 @@ std::vector<std::pair<int, int>> CompleteSquares(const Suit& suit, const std::ve
   }
   std::map<int, std::set<int>> ids_proposed;   // detection -> ids
   std::map<int, std::set<int>> dets_proposed;  // id -> detections
+  std::map<int, double> proposed_side;         // detection -> side of the square proposing it
   for (const std::array<CornerId, 4>& sq : suit.squares()) {
     int missing = -1, known = 0;
     std::array<int, 4> det{};
@@ -166,12 +169,15 @@ std::vector<std::pair<int, int>> CompleteSquares(const Suit& suit, const std::ve
     if (corners[nearest].score < options.complete_min_score) continue;
     ids_proposed[nearest].insert(sq[missing]);
     dets_proposed[sq[missing]].insert(nearest);
+    proposed_side.emplace(nearest, side);  // the first square's, when two propose the same
   }
   std::vector<std::pair<int, int>> out;
   for (const auto& [det, ids] : ids_proposed) {
     if (ids.size() != 1) continue;
     const int id = *ids.begin();
-    if (dets_proposed[id].size() == 1) out.emplace_back(det, id);
+    if (dets_proposed[id].size() != 1) continue;
+    out.emplace_back(det, id);
+    (*side_of)[det] = proposed_side.at(det);
   }
   return out;
 }
@@ -450,8 +456,8 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
     out.labels.emplace_back(det, id);
   }
   if (options.complete_tolerance > 0 && !corners.empty()) {
-    const std::vector<std::pair<int, int>> completed =
-        CompleteSquares(suit, corners, out.labels, options, blocked_detections, blocked_ids, skewed);
+    const std::vector<std::pair<int, int>> completed = CompleteSquares(
+        suit, corners, out.labels, options, blocked_detections, blocked_ids, skewed, &out.completed_side);
     out.counts.completed = static_cast<int>(completed.size());
     out.labels.insert(out.labels.end(), completed.begin(), completed.end());
   }
@@ -506,18 +512,21 @@ void DropAsymmetricLabels(const cv::Mat& grey, const std::vector<Corner>& corner
   std::vector<std::pair<int, int>> kept;
   kept.reserve(result->labels.size());
   for (const auto& [det, id] : result->labels) {
+    double side = 0;  // 0: not checked
     const auto it = quads_of.find(det);
     if (it != quads_of.end() && it->second.size() == 1) {
       const std::array<int, 4>& q = result->quads[it->second[0]].corners;
-      double side = 0;
       for (int t = 0; t < 4; ++t) {
         const Corner &a = corners[q[t]], &b = corners[q[(t + 1) % 4]];
         side += 0.25 * std::hypot(a.x - b.x, a.y - b.y);
       }
-      if (CornerSymmetry(grey, corners[det].x, corners[det].y, side) < options.min_symmetry) {
-        ++result->counts.asymmetric_dropped;
-        continue;
-      }
+    } else if (it == quads_of.end()) {
+      const auto c = result->completed_side.find(det);
+      if (c != result->completed_side.end()) side = c->second;
+    }
+    if (side > 0 && CornerSymmetry(grey, corners[det].x, corners[det].y, side) < options.min_symmetry) {
+      ++result->counts.asymmetric_dropped;
+      continue;
     }
     kept.emplace_back(det, id);
   }

@@ -36,6 +36,7 @@
 #pragma once
 
 #include <array>
+#include <map>
 #include <string>
 #include <utility>
 #include <vector>
@@ -85,8 +86,9 @@ struct LabelingOptions {
   // Point symmetry (DropAsymmetricLabels, after LabelCorners): an X-junction of the checkerboard looks
   // the same turned by half a turn about it. A false corner where an occluding contour cuts a square's
   // edge does not, and the quad through it is often still close to a parallelogram (max_skew misses
-  // it). Labels that one quad alone gave are dropped when CornerSymmetry at that quad's mean side is
-  // below this. -1 = off (a correlation is never below -1).
+  // it). Labels that one quad alone gave, and completed labels, are dropped when CornerSymmetry at
+  // that quad's (the completing square's) mean side is below this. -1 = off (a correlation is never
+  // below -1).
   double min_symmetry = -1.0;
 
   bool Check(std::string* error) const;
@@ -124,6 +126,9 @@ struct LabelingResult {
   std::vector<AcceptedQuad> quads;          // quads that labeled corners
   std::vector<std::pair<int, int>> labels;  // (detection index, corner id), sorted
   LabelingCounts counts;
+  // Completed detections -> the side of the square that completed them (for DropAsymmetricLabels; not
+  // written to images/*.json).
+  std::map<int, double> completed_side;
 };
 
 // `corners` (the detections the candidates index) is needed only by max_skew and square completion.
@@ -140,10 +145,11 @@ double QuadSkew(const std::vector<Corner>& corners, const std::array<int, 4>& q)
 // other side's. Samples outside the image are clamped to its border. 0 for a flat patch.
 double CornerSymmetry(const cv::Mat& grey, double x, double y, double side);
 
-// The min_symmetry step: drops the labels of detections that exactly one of result->quads contains and
-// whose CornerSymmetry at that quad's mean side is below options.min_symmetry (counted in
-// asymmetric_dropped). Corners two quads agree on and completed corners (no quad) are kept. No-op
-// when min_symmetry <= -1. `grey`: the 8-bit image the corners were detected in.
+// The min_symmetry step: drops the labels of detections that exactly one of result->quads contains, or
+// that square completion labeled (result->completed_side), whose CornerSymmetry at that quad's mean side
+// (the completing square's side) is below options.min_symmetry (counted in asymmetric_dropped). Corners
+// that two quads agree on are kept. No-op when min_symmetry <= -1. `grey`: the 8-bit image the corners
+// were detected in.
 void DropAsymmetricLabels(const cv::Mat& grey, const std::vector<Corner>& corners,
                           const LabelingOptions& options, LabelingResult* result);
 

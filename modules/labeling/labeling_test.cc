@@ -594,6 +594,9 @@ TEST(Labeling, SquareCompletionLabelsTheFourthCornerOfABlackSquare) {
   expected.insert(expected.begin() + 5, {9, 9});
   EXPECT_EQ(r.labels, expected);
   EXPECT_EQ(r.counts.completed, 1);
+  // The completing square's side (20 px squares here) goes along for DropAsymmetricLabels.
+  ASSERT_EQ(r.completed_side.size(), 1u);
+  EXPECT_NEAR(r.completed_side.at(9), 20.0, 1.5);
   // One pass: det 9's new label completes nothing (CD and GH still have one labeled corner each),
   // and the quads list only the reads.
   EXPECT_EQ(r.quads.size(), 2u);
@@ -703,7 +706,8 @@ TEST(Labeling, MinSymmetryDropsOnlyAsymmetricCornersOneQuadGave) {
   cv::Mat img = BoardImage(6, 5);
   const auto g = [](int i, int j) { return Corner{9.5 + 20 * i, 9.5 + 20 * j, 1.0}; };
   // Detections: white square (1, 1) = 0 1 2 3, white square (2, 2) = 2 4 5 6 sharing detection 2, and
-  // detection 7 labeled by no quad (as square completion labels).
+  // detection 7 labeled by no quad (as square completion labels; a result read back from a file has no
+  // completed sides).
   const std::vector<Corner> corners = {g(1, 1), g(2, 1), g(2, 2), g(1, 2),
                                        g(3, 2), g(3, 3), g(2, 3), g(4, 4)};
   Occlude(&img, corners[5].x, corners[5].y);  // one quad's corner
@@ -714,7 +718,7 @@ TEST(Labeling, MinSymmetryDropsOnlyAsymmetricCornersOneQuadGave) {
   r.quads[0].corners = {0, 1, 2, 3};
   r.quads[1].corners = {2, 4, 5, 6};
   for (int d = 0; d < 8; ++d) r.labels.emplace_back(d, 100 + d);
-  const LabelingResult before = r;
+  const LabelingResult before = r;  // detection 7 without a completed side: not checked
 
   LabelingOptions off;  // min_symmetry -1
   DropAsymmetricLabels(img, corners, off, &r);
@@ -728,6 +732,14 @@ TEST(Labeling, MinSymmetryDropsOnlyAsymmetricCornersOneQuadGave) {
   want.erase(want.begin() + 5);
   EXPECT_EQ(r.labels, want);
   EXPECT_EQ(r.counts.asymmetric_dropped, 1);
+
+  // Square completion records the side of the square that completed a detection: it is checked there.
+  LabelingResult completed = before;
+  completed.completed_side[7] = 20;
+  DropAsymmetricLabels(img, corners, on, &completed);
+  want.pop_back();
+  EXPECT_EQ(completed.labels, want);
+  EXPECT_EQ(completed.counts.asymmetric_dropped, 2);
 }
 
 }  // namespace
