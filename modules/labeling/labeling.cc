@@ -76,8 +76,8 @@ OptionBinder<LabelingOptions> LabelingOptions::Binder() {
       .Add("complete_min_score", &LabelingOptions::complete_min_score, "... and scoring at least this")
       .Add("min_symmetry", &LabelingOptions::min_symmetry,
            "drop the labels one quad alone (or square completion) gave where the image is less point "
-           "symmetric about the corner "
-           "than this (the correlation of rings around it with their half turn; -1: off)");
+           "symmetric about the corner than this (the correlation of rings around it with their half turn; "
+           "-1: off)");
   return b;
 }
 
@@ -182,15 +182,20 @@ std::vector<std::pair<int, int>> CompleteSquares(const Suit& suit, const std::ve
   return out;
 }
 
-}  // namespace
-
-double QuadSkew(const std::vector<Corner>& corners, const std::array<int, 4>& q) {
+double MeanSide(const std::vector<Corner>& corners, const std::array<int, 4>& q) {
   double side = 0;
   for (int i = 0; i < 4; ++i) {
     const Corner& a = corners[q[i]];
     const Corner& b = corners[q[(i + 1) % 4]];
     side += std::hypot(a.x - b.x, a.y - b.y) / 4;
   }
+  return side;
+}
+
+}  // namespace
+
+double QuadSkew(const std::vector<Corner>& corners, const std::array<int, 4>& q) {
+  const double side = MeanSide(corners, q);
   const double dx = corners[q[0]].x + corners[q[2]].x - corners[q[1]].x - corners[q[3]].x;
   const double dy = corners[q[0]].y + corners[q[2]].y - corners[q[1]].y - corners[q[3]].y;
   return side > 0 ? std::hypot(dx, dy) / side : INFINITY;
@@ -515,11 +520,7 @@ void DropAsymmetricLabels(const cv::Mat& grey, const std::vector<Corner>& corner
     double side = 0;  // 0: not checked
     const auto it = quads_of.find(det);
     if (it != quads_of.end() && it->second.size() == 1) {
-      const std::array<int, 4>& q = result->quads[it->second[0]].corners;
-      for (int t = 0; t < 4; ++t) {
-        const Corner &a = corners[q[t]], &b = corners[q[(t + 1) % 4]];
-        side += 0.25 * std::hypot(a.x - b.x, a.y - b.y);
-      }
+      side = MeanSide(corners, result->quads[it->second[0]].corners);
     } else if (it == quads_of.end()) {
       const auto c = result->completed_side.find(det);
       if (c != result->completed_side.end()) side = c->second;

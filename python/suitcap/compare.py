@@ -165,10 +165,20 @@ class Configs:
         }
 
     def candidate_options(self) -> list[tuple[str, str]]:
-        blk = self.base.get("candidate_quads") or {}
-        if not isinstance(blk, dict):
-            raise CompareError("--base-config", f"{self.base_path}: block 'candidate_quads' is not a mapping")
-        return [(str(k), _yaml_scalar(v)) for k, v in blk.items()]
+        return _candidate_options(self.base, self.base_path, "--base-config")
+
+
+def _candidate_options(doc: dict, path, option: str) -> list[tuple[str, str]]:
+    blk = doc.get("candidate_quads") or {}
+    if not isinstance(blk, dict):
+        raise CompareError(option, f"{path}: block 'candidate_quads' is not a mapping")
+    return [(str(k), _yaml_scalar(v)) for k, v in blk.items()]
+
+
+def config_candidate_options(path, option: str = "--config") -> list[tuple[str, str]]:
+    """The ``candidate_quads`` block of the config file ``path`` as (name, value) strings: the options the
+    pipeline makes its candidates with."""
+    return _candidate_options(_read_yaml(Path(path), option), path, option)
 
 
 def _yaml_scalar(v) -> str:

@@ -273,7 +273,7 @@ def test_shipped_models_cpp_equals_python(heldout_capture, optimize):
 # (the same four) and 0 wrong ids; the labeled-fraction bound rose from 0.78.
 # Session 13 (labeling.min_symmetry 0; the candidate generator's lone-square fix changes nothing here): measured
 # 0.798 (1031 / 1292), the same 4 scorer's wrong and 0 wrong ids. The bound stays; over labelbench the scorer's
-# wrong labels fell from 267 to 196 and the wrong ids from 41 to 25 (docs/cnn.md "Session 13").
+# wrong labels fell from 267 to 187 and the wrong ids from 41 to 25 (docs/cnn.md "Session 13").
 HELDOUT_MIN_LABELED_FRACTION = 0.79  # measured 0.798 (1031 / 1292); 0.801 without min_symmetry
 HELDOUT_MAX_WRONG_IDS = 0  # labels naming a suit corner that is not there: measured 0
 HELDOUT_MAX_WRONG_LABELS = 4  # the scorer's count, mislocated ones included: measured 4 (one corner, right id)

@@ -78,19 +78,6 @@ def image_losses(core, pipe, suit, grey, truth: dict, options=()) -> Counter:
     return out
 
 
-def candidate_options(config: Path) -> list[tuple[str, str]]:
-    """The ``candidate_quads`` block of a config as (name, value) strings (the pipeline's candidates)."""
-    import yaml
-
-    from suitcap import compare
-
-    doc = yaml.safe_load(Path(config).read_text(encoding="utf-8")) or {}
-    blk = doc.get("candidate_quads") or {}
-    if not isinstance(blk, dict):
-        raise SystemExit(f"{config}: block 'candidate_quads' is not a mapping")
-    return [(str(k), compare._yaml_scalar(v)) for k, v in blk.items()]
-
-
 def run(config: Path, captures: list[Path], every: int = 4, progress=True) -> dict:
     import cv2
 
@@ -99,7 +86,7 @@ def run(config: Path, captures: list[Path], every: int = 4, progress=True) -> di
 
     core = suitcap.core()
     pipe = core.Pipeline(str(config), [], list(suitcap.plugin_dirs()))
-    options = candidate_options(config)
+    options = compare.config_candidate_options(config)
     total = Counter()
     for cap in captures:
         suit = core.Suit.from_file(str(Path(cap) / "suit.json"))
