@@ -22,7 +22,7 @@ quad_classifier:
   plugin: cnn
   # rejector_model / recognet_model: "" are the shipped models/quadnets/*.pt (lib/suitcap/models/).
   rejector_sha256: 58448b5d88751f1b27a509d867bb695914b790b0f133f7a3933548b4f032ac67  # models/quadnets/rejector.json
-  recognet_sha256: 64e20cb4ba3852d540651dc1a311ba0047e5c4b92943d61c7845dcff0079daec  # models/quadnets/recognet.json
+  recognet_sha256: ff485d2d61c50f30e40e06ab70433cd093a9a3457f5c63cd91b75b9755fc2bf3  # models/quadnets/recognet.json
   min_upright: 0.5
   max_other: 0.5
   half_turn: true

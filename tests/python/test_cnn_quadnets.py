@@ -125,6 +125,41 @@ def test_training_lowers_the_loss(net, quad_samples, tmp_path):
     assert again["metrics"]["val"] == info["metrics"]["val"]
 
 
+def test_recognet_ensemble_is_the_geometric_mean_of_its_members(quad_samples, tmp_path):
+    quads, _, _ = quad_samples
+    members = []
+    for seed in (0, 1):
+        d = tmp_path / f"m{seed}"
+        train_quadnets.train(
+            "recognet", quads, d, tmp_path / f"w{seed}", steps=3, seed=seed, batch=8, lr=3e-3, threads=2,
+            resume=False, synthetic=None, augment=False,
+        )  # fmt: skip
+        members.append(d / "recognet.pt")
+    out = tmp_path / "ens"
+    info = train_quadnets.ensemble(members, quads, out)
+    m = quadnets.load(out / "recognet.pt", quadnets.RECOGNET_FORMAT, info["sha256"])
+    a, b = (quadnets.load(p, quadnets.RECOGNET_FORMAT) for p in members)
+    x = torch.rand(6, 1, 104, 104)
+    with torch.no_grad():
+        got = torch.softmax(m(x), 2)
+        g = torch.sqrt(torch.softmax(a(x), 2) * torch.softmax(b(x), 2))
+    torch.testing.assert_close(got, g / g.sum(2, keepdim=True), atol=1e-5, rtol=1e-4)
+    assert tuple(got.shape) == (6, 2, 25)
+    assert info["ensemble"] and len(info["members"]) == 2 and "val" in info["metrics"]
+    assert info["parameters"] == 2 * info["members"][0]["parameters"]
+    card = train_quadnets.model_card(out)
+    assert "an ensemble of 2 RecogNets" in card and "### member 2" in card and info["sha256"] in card
+    # an ensemble cannot be a member, and a member needs its training record
+    with pytest.raises(ValueError, match="ensemble itself"):
+        train_quadnets.ensemble([out / "recognet.pt", members[0]], None, tmp_path / "bad")
+    (tmp_path / "m1" / "recognet.json").unlink()
+    with pytest.raises(FileNotFoundError, match="training record"):
+        train_quadnets.ensemble(members, None, tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()
+    with pytest.raises(ValueError, match="at least two"):
+        quadnets.RecogEnsemble([a])
+
+
 def test_load_refuses_wrong_files(tmp_path):
     p = tmp_path / "r.pt"
     sha = quadnets.export_rejector(quadnets.RejectorNet(), p)
@@ -274,7 +309,9 @@ def test_shipped_models_cpp_equals_python(heldout_capture, optimize):
 # Session 13 (labeling.min_symmetry 0; the candidate generator's lone-square fix changes nothing here): measured
 # 0.798 (1031 / 1292), the same 4 scorer's wrong and 0 wrong ids. The bound stays; over labelbench the scorer's
 # wrong labels fell from 267 to 187 and the wrong ids from 41 to 25 (docs/cnn.md "Session 13").
-HELDOUT_MIN_LABELED_FRACTION = 0.79  # measured 0.798 (1031 / 1292); 0.801 without min_symmetry
+# Session 14 (RecogNet: an ensemble of session 11's network and one trained on shape-augmented synthetic squares):
+# measured 0.805 (1040 / 1292), the same 4 scorer's wrong and 0 wrong ids; the labeled-fraction bound rose from 0.79.
+HELDOUT_MIN_LABELED_FRACTION = 0.80  # measured 0.805 (1040 / 1292); session 13: 0.798
 HELDOUT_MAX_WRONG_IDS = 0  # labels naming a suit corner that is not there: measured 0
 HELDOUT_MAX_WRONG_LABELS = 4  # the scorer's count, mislocated ones included: measured 4 (one corner, right id)
 

@@ -221,12 +221,52 @@ def generate(
 # ----------------------------------------------------------------------------- synthetic codes
 
 
-def synthetic_code(rng: np.random.Generator, styles: list[str]):
-    """One synthetic upright rectified square (uint8 104×104) and its code."""
+# `quaddata synthetic --shape-aug`: glyph randomisation beyond any built-in style's ranges, so that one font gives
+# many letter shapes (held-out fonts differ from the training ones in stroke width, slant and proportions, and
+# RecogNet's misreads on them are shape confusions: 3 -> 2, G -> 4, B -> 6).
+SHAPE_AUG = dict(slant_deg=(-14.0, 14.0), jitter=0.022, rotate_deg=6.0, wobble=0.03, bleed=0.007)
+SHAPE_AUG_STROKE = {"ttf": (-0.008, 0.03), "hershey": (0.02, 0.09)}
+MOTION_BLUR_P = 0.35  # with --shape-aug: share of squares with a linear motion blur of 1-5 px
+
+
+def shape_augmented(style):
+    """``style`` (a GlyphStyle) with the wider :data:`SHAPE_AUG` ranges (never narrower than its own)."""
+    import dataclasses
+
+    lo, hi = SHAPE_AUG_STROKE[style.kind]
+    return dataclasses.replace(
+        style,
+        stroke=(min(style.stroke[0], lo) if style.kind == "ttf" else lo, max(style.stroke[1], hi)),
+        slant_deg=(
+            min(style.slant_deg[0], SHAPE_AUG["slant_deg"][0]),
+            max(style.slant_deg[1], SHAPE_AUG["slant_deg"][1]),
+        ),
+        jitter=max(style.jitter, SHAPE_AUG["jitter"]),
+        rotate_deg=max(style.rotate_deg, SHAPE_AUG["rotate_deg"]),
+        wobble=max(style.wobble, SHAPE_AUG["wobble"]),
+        bleed=max(style.bleed, SHAPE_AUG["bleed"]),
+    )
+
+
+def _motion_kernel(length: float, angle: float) -> np.ndarray:
+    """A normalised line kernel of ``length`` px (anti-aliased: drawn 8× larger and averaged down)."""
+    k = int(math.ceil(length)) | 1
+    big = np.zeros((8 * k, 8 * k), np.float32)
+    c, d = 4.0 * k, 4.0 * length * np.array([math.cos(angle), math.sin(angle)])
+    cv2.line(big, (int(c - d[0]), int(c - d[1])), (int(c + d[0]), int(c + d[1])), 1.0, 8)
+    small = cv2.resize(big, (k, k), interpolation=cv2.INTER_AREA)
+    return small / small.sum()
+
+
+def synthetic_code(rng: np.random.Generator, styles: list[str], shape_aug: bool = False):
+    """One synthetic upright rectified square (uint8 104×104) and its code. ``shape_aug`` widens the glyph
+    style's randomisation (:func:`shape_augmented`) and adds motion blur to some squares."""
     from suitcap.studio import glyphs
 
     code = ALPHABET[rng.integers(len(ALPHABET))] + ALPHABET[rng.integers(len(ALPHABET))]
     style = styles[rng.integers(len(styles))]
+    if shape_aug:
+        style = shape_augmented(glyphs.get_style(style))
     native = rng.uniform(16, 32)  # inner-square side in the image (px)
     scale = 4  # draw at 4× the native resolution, then image it
     side = int(round(native * scale))
@@ -253,6 +293,8 @@ def synthetic_code(rng: np.random.Generator, styles: list[str]):
     h = cv2.getPerspectiveTransform(np.float32(c), np.float32(img_quad))
     sig = scale * rng.uniform(0.35, 1.1)
     blurred = cv2.GaussianBlur(big, (0, 0), sig)
+    if shape_aug and rng.random() < MOTION_BLUR_P:
+        blurred = cv2.filter2D(blurred, -1, _motion_kernel(scale * rng.uniform(1, 5), rng.uniform(0, math.pi)))
     img = cv2.warpPerspective(blurred, h, (out_size, out_size), flags=cv2.INTER_AREA, borderMode=cv2.BORDER_REPLICATE)
     img = img + rng.normal(0, rng.uniform(0.005, 0.03), img.shape)
     img8 = np.clip(img * 255 + 0.5, 0, 255).astype(np.uint8)
@@ -336,7 +378,7 @@ SYNTHETIC_CHUNK = 2500  # squares per seeded chunk: the same squares for any num
 
 
 def _synthetic_chunk(args):
-    seed, chunk, n, styles, pool, pool_fraction, pool_dirs = args
+    seed, chunk, n, styles, pool, pool_fraction, pool_dirs, shape_aug = args
     from suitcap.studio import glyphs
 
     if pool:
@@ -352,7 +394,7 @@ def _synthetic_chunk(args):
     codes = np.empty((n, 2), np.int8)
     for i in range(n):
         use = families[fam[rng.integers(len(fam))]] if pool and rng.random() < pool_fraction else styles
-        pix[i], code = synthetic_code(rng, use)
+        pix[i], code = synthetic_code(rng, use, shape_aug)
         codes[i] = _code_index(code)
     return pix, codes
 
@@ -366,15 +408,17 @@ def synthetic_codes(
     pool_fraction: float = 0.5,
     workers: int = 1,
     pool_dirs=POOL_DIRS,
+    shape_aug: bool = False,
 ):
     """n synthetic (pixels (n, 104, 104) uint8 upright, codes (n, 2) int8) in training styles; with
-    ``pool`` (style names from :func:`font_pool`), ``pool_fraction`` of them in a pool font instead.
+    ``pool`` (style names from :func:`font_pool`), ``pool_fraction`` of them in a pool font instead;
+    ``shape_aug``: see :func:`synthetic_code`.
     Made in seeded chunks of SYNTHETIC_CHUNK, so ``workers`` processes give the same squares as one."""
     from suitcap.studio import glyphs
 
     styles = styles or glyphs.list_styles("train")
     styles = [s for s in styles if not s.startswith("pool-")]
-    chunks = [(seed, k, min(SYNTHETIC_CHUNK, n - s), styles, pool or [], pool_fraction, tuple(pool_dirs))
+    chunks = [(seed, k, min(SYNTHETIC_CHUNK, n - s), styles, pool or [], pool_fraction, tuple(pool_dirs), shape_aug)
               for k, s in enumerate(range(0, n, SYNTHETIC_CHUNK))]  # fmt: skip
     pix = np.empty((n, SIZE, SIZE), np.uint8)
     codes = np.empty((n, 2), np.int8)
@@ -431,6 +475,11 @@ def main(argv=None) -> int:
     )
     s.add_argument("--pool-fraction", type=float, default=0.5, help="share of squares in a pool font (default 0.5)")
     s.add_argument("--workers", type=int, default=1, help="processes (the squares do not depend on it)")
+    s.add_argument(
+        "--shape-aug",
+        action="store_true",
+        help="wider glyph randomisation (stroke, slant, wobble, jitter; SHAPE_AUG) and motion blur on some squares",
+    )
     a = ap.parse_args(argv)
     if a.cmd == "generate":
         from .train_cornerdet import parse_annotation_args
@@ -446,12 +495,19 @@ def main(argv=None) -> int:
         if a.font_pool and not pool:
             ap.error(f"--font-pool {' '.join(a.font_pool)}: no usable font found")
         pix, codes = synthetic_codes(
-            a.n, a.seed, pool=pool, pool_fraction=a.pool_fraction, workers=a.workers, pool_dirs=a.font_pool or POOL_DIRS
+            a.n,
+            a.seed,
+            pool=pool,
+            pool_fraction=a.pool_fraction,
+            workers=a.workers,
+            pool_dirs=a.font_pool or POOL_DIRS,
+            shape_aug=a.shape_aug,
         )
         out = Path(a.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(out.name + ".tmp.npz")
         info = {"n": a.n, "seed": a.seed, "pool_fraction": a.pool_fraction if pool else 0.0, "pool": pool or []}
+        info["shape_aug"] = a.shape_aug
         info["command"] = "python -m suitcap.cnn.quaddata " + " ".join(sys.argv[1:] if argv is None else argv)
         np.savez_compressed(tmp, pixels=pix, code=codes, meta=json.dumps(info))
         tmp.replace(out)

@@ -108,6 +108,28 @@ class RecogNet(nn.Module):
         return self.heads(self.trunk(self.features(self.pre(x)))).view(-1, 2, self.n_classes)
 
 
+class RecogEnsemble(nn.Module):
+    """Several RecogNets as one: the mean of their log-probabilities, per head. The output is a log of the
+    normalised geometric mean of the members' softmax, so the plugin's softmax of it is that mean. The
+    signature is RecogNet's; the cost is the members' together."""
+
+    def __init__(self, members):
+        super().__init__()
+        if len(members) < 2:
+            raise ValueError(f"an ensemble needs at least two members, got {len(members)}")
+        self.members = nn.ModuleList(members)
+        self.n_members = len(members)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = torch.zeros(0)
+        first = True
+        for m in self.members:
+            lp = torch.log_softmax(m(x), dim=2)
+            out = lp if first else out + lp
+            first = False
+        return out / self.n_members
+
+
 # ----------------------------------------------------------------------------- export / load
 
 
@@ -137,7 +159,7 @@ def export_rejector(model: RejectorNet, path) -> str:
     return _export(model, path, REJECTOR_FORMAT)
 
 
-def export_recognet(model: RecogNet, path) -> str:
+def export_recognet(model: RecogNet | RecogEnsemble, path) -> str:
     return _export(model, path, RECOGNET_FORMAT)
 
 

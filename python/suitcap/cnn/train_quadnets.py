@@ -5,6 +5,7 @@
     python -m suitcap.cnn.quaddata synthetic --out QUADS/synthetic-train.npz
     python -m suitcap.cnn.train_quadnets rejector --quads QUADS --out models/quadnets [--steps N]
     python -m suitcap.cnn.train_quadnets recognet --quads QUADS --out models/quadnets [--steps N]
+    python -m suitcap.cnn.train_quadnets ensemble --members A/recognet.pt B/recognet.pt --quads QUADS --out DIR
 
 Seeded (numpy + torch), ``--threads`` CPU threads (or CUDA when available and ``--device cuda``).
 Checkpoints go to ``--work`` (``--resume`` continues from the last one); the result is
@@ -369,6 +370,7 @@ def train(
             info["data"]["synthetic_pool"] = {
                 "fonts": len(sm.get("pool", [])),
                 "fraction": sm.get("pool_fraction", 0.0),
+                "shape_aug": bool(sm.get("shape_aug", False)),
                 "command": sm.get("command", ""),
             }
         tp, tc = upright(te) if te else (None, None)
@@ -381,6 +383,48 @@ def train(
     tmp = out / f"{net}.json.tmp"
     tmp.write_text(json.dumps(info, indent=1))
     tmp.replace(out / f"{net}.json")
+    return info
+
+
+def ensemble(members: list[Path], quads: Path | None, out: Path) -> dict:
+    """OUT/recognet.pt: the RecogNets ``members`` (TorchScript files, each with its training record
+    ``<file>.json`` beside it) as one :class:`quadnets.RecogEnsemble`, and OUT/recognet.json with the
+    members' records and the ensemble's metrics on the val / test squares of ``quads``. The members are read
+    before anything is written, so OUT may hold one of them."""
+    infos, models = [], []
+    for m in members:
+        m = Path(m)
+        rec = m.with_suffix(".json")
+        if not rec.is_file():
+            raise FileNotFoundError(f"{m}: no training record {rec} beside it")
+        info = json.loads(rec.read_text())
+        if info.get("ensemble"):
+            raise ValueError(f"{m}: is an ensemble itself; give its members")
+        models.append(qn.load(m, qn.RECOGNET_FORMAT, info.get("sha256", "")))
+        infos.append(info)
+    model = qn.RecogEnsemble(models).eval()
+    metrics = {}
+    if quads is not None:
+        for split in ("val", "test"):
+            if (Path(quads) / f"quads-{split}.npz").is_file():
+                pix, codes = upright(load_split(quads, split))
+                metrics[split] = recognet_metrics(model, pix, codes)
+    out.mkdir(parents=True, exist_ok=True)
+    sha = qn.export_recognet(model, out / "recognet.pt")
+    info = {
+        "net": "recognet",
+        "ensemble": True,
+        "members": infos,
+        "parameters": int(sum(i["parameters"] for i in infos)),
+        "quads": str(quads) if quads is not None else None,
+        "metrics": metrics,
+        "command": "python -m suitcap.cnn.train_quadnets " + " ".join(sys.argv[1:]),
+        "sha256": sha,
+        "file": "recognet.pt",
+    }
+    tmp = out / "recognet.json.tmp"
+    tmp.write_text(json.dumps(info, indent=1))
+    tmp.replace(out / "recognet.json")
     return info
 
 
@@ -401,6 +445,8 @@ def _synthetic_text(d: dict) -> str:
             f", {100 * pool['fraction']:.0f} % of them in one of {pool['fonts']} other installed fonts "
             "(`quaddata synthetic --font-pool`; the held-out styles' families left out)"
         )
+    if pool.get("shape_aug"):
+        text += ", all with the wider glyph randomisation and the motion blur of `quaddata synthetic --shape-aug`"
     if d.get("real_fraction") is not None:
         text += f"; studio squares drawn with probability {d['real_fraction']}"
     if pool.get("command"):
@@ -414,6 +460,26 @@ def _capture_names(captures: list) -> str:
     if len(names) <= 8:
         return ", ".join(names)
     return f"{names[0]} … {names[-1]} ({len(names)} captures)"
+
+
+def _training_lines(i: dict) -> list[str]:
+    """The model card's lines on how one network was trained (from its training record)."""
+    d = i["data"]
+    return [
+        f"- SHA-256 `{i['sha256']}`, {i['parameters']} parameters, channels {i['channels']}, hidden {i['hidden']}",
+        f"- command: `{i['command']}`",
+        f"- seed {i['seed']}, {i['steps']} steps of {i['batch']}, AdamW one-cycle lr {i['lr']}, "
+        f"{i['threads']} CPU thread(s), wall time {i['seconds']:.0f} s; loss {i['loss_first']:.4f} -> "
+        f"{i['loss_last']:.4f}",
+        "- data: candidate quads of the studio captures "
+        + _capture_names(d["train"]["captures"])
+        + f" (counts {d['train']['counts']})"
+        + _synthetic_text(d),
+        "- validation: " + _capture_names(d["val"]["captures"]),
+        "- held out from training: the test actors, the motion `yoga` and the glyph styles `heldout` "
+        "(urw-gothic-demi, rufscript)",
+        "",
+    ]
 
 
 def model_card(out: Path) -> str:
@@ -432,23 +498,18 @@ def model_card(out: Path) -> str:
         if not f.is_file():
             continue
         i = json.loads(f.read_text())
-        d = i["data"]
         lines += [f"## {net}.pt", ""]
-        lines += [
-            f"- SHA-256 `{i['sha256']}`, {i['parameters']} parameters, channels {i['channels']}, hidden {i['hidden']}",
-            f"- command: `{i['command']}`",
-            f"- seed {i['seed']}, {i['steps']} steps of {i['batch']}, AdamW one-cycle lr {i['lr']}, "
-            f"{i['threads']} CPU thread(s), wall time {i['seconds']:.0f} s; loss {i['loss_first']:.4f} -> "
-            f"{i['loss_last']:.4f}",
-            "- data: candidate quads of the studio captures "
-            + _capture_names(d["train"]["captures"])
-            + f" (counts {d['train']['counts']})"
-            + _synthetic_text(d),
-            "- validation: " + _capture_names(d["val"]["captures"]),
-            "- held out from training: the test actors, the motion `yoga` and the glyph styles `heldout` "
-            "(urw-gothic-demi, rufscript)",
-            "",
-        ]
+        if i.get("ensemble"):
+            lines += [
+                f"- SHA-256 `{i['sha256']}`, an ensemble of {len(i['members'])} RecogNets "
+                f"({i['parameters']} parameters together): the mean of the members' log-probabilities per head",
+                f"- command: `{i['command']}`",
+                "",
+            ]
+            for k, m in enumerate(i["members"]):
+                lines += [f"### member {k + 1}", ""] + _training_lines(m)
+        else:
+            lines += _training_lines(i)
         if net == "rejector":
             keys = ["positives", "negatives", "tp", "wrong_orientation", "fp", "recall", "fp_rate"]
             lines += ["Candidate-level decisions (min_upright 0.5, max_other 0.5):", ""]
@@ -467,7 +528,13 @@ def model_card(out: Path) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m suitcap.cnn.train_quadnets", description=__doc__.split("\n")[0])
-    ap.add_argument("net", choices=(*NETS, "card"), help="the network to train, or card: write OUT/MODEL_CARD.md")
+    ap.add_argument(
+        "net",
+        choices=(*NETS, "ensemble", "card"),
+        help="the network to train; ensemble: OUT/recognet.pt from the RecogNets --members; "
+        "card: write OUT/MODEL_CARD.md",
+    )
+    ap.add_argument("--members", type=Path, nargs="+", help="ensemble: RecogNet files, each with its .json beside it")
     ap.add_argument("--quads", type=Path, help="folder with quads-train/val/test.npz (quaddata)")
     ap.add_argument("--synthetic", type=Path, help="synthetic squares npz (RecogNet)")
     ap.add_argument("--out", required=True, type=Path)
@@ -488,6 +555,17 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.net == "card":
         print(model_card(a.out))
+        return 0
+    if a.net == "ensemble":
+        if not a.members or len(a.members) < 2:
+            ap.error("ensemble: give at least two --members")
+        try:
+            info = ensemble(a.members, a.quads, a.out)
+        except (OSError, ValueError) as e:
+            print(f"train_quadnets ensemble: {e}", file=sys.stderr)
+            return 2
+        print(json.dumps(info["metrics"], indent=1))
+        print(f"{a.out / info['file']}  sha256 {info['sha256']}")
         return 0
     if a.quads is None:
         ap.error("--quads is required to train")
