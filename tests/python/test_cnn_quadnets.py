@@ -160,6 +160,70 @@ def test_recognet_ensemble_is_the_geometric_mean_of_its_members(quad_samples, tm
         quadnets.RecogEnsemble([a])
 
 
+def test_distillation_loss_is_zero_only_at_the_teachers_distribution():
+    g = torch.Generator().manual_seed(0)
+    t = torch.randn(5, 2, 25, generator=g) * 3
+    for temp in (1.0, 2.0, 4.0):
+        assert float(train_quadnets.distillation_loss(t, t, temp)) == pytest.approx(0.0, abs=1e-5)
+        # logits shifted per head give the same softmax: still zero
+        assert float(train_quadnets.distillation_loss(t + torch.randn(5, 2, 1, generator=g), t, temp)) < 1e-4
+    s = torch.randn(5, 2, 25, generator=g, requires_grad=True)
+    loss = train_quadnets.distillation_loss(s, t, 2.0)
+    assert float(loss) > 0.1
+    loss.backward()
+    # one small step against the gradient lowers it
+    with torch.no_grad():
+        assert float(train_quadnets.distillation_loss(s - 0.05 * s.grad, t, 2.0)) < float(loss)
+    # ... and equals T² · mean over samples of the per-head KL divergences, summed over the two heads
+    kl = torch.nn.functional.kl_div(
+        torch.log_softmax(s.detach() / 2, 2), torch.log_softmax(t / 2, 2), log_target=True, reduction="none"
+    ).sum(2)
+    assert float(loss) == pytest.approx(float(kl.sum(1).mean() * 4), rel=1e-5)
+
+
+def test_recognet_distils_a_teacher_and_records_it(quad_samples, tmp_path):
+    """A student trained with --teacher moves towards the teacher's reads: after a few steps its outputs are
+    closer to the teacher's than those of the same network trained on the labels alone."""
+    quads, _, _ = quad_samples
+    tdir = tmp_path / "teacher"
+    train_quadnets.train(
+        "recognet", quads, tdir, tmp_path / "wt", steps=60, seed=3, batch=16, lr=3e-3, threads=2,
+        resume=False, synthetic=None, augment=False,
+    )  # fmt: skip
+    teacher = quadnets.load(tdir / "recognet.pt", quadnets.RECOGNET_FORMAT)
+    runs = {}
+    for w in (0.0, 1.0):
+        d = tmp_path / f"student{w}"
+        runs[w] = train_quadnets.train(
+            "recognet", quads, d, tmp_path / f"ws{w}", steps=40, seed=0, batch=16, lr=3e-3, threads=2,
+            resume=False, synthetic=None, augment=False, teacher=tdir / "recognet.pt", distill=w, temperature=2.0,
+        )  # fmt: skip
+        runs[w]["model"] = quadnets.load(d / "recognet.pt", quadnets.RECOGNET_FORMAT, runs[w]["sha256"])
+    pix, _ = train_quadnets.upright(train_quadnets.load_split(quads, "val"))
+    x = torch.from_numpy(pix[:64].astype(np.float32) / 255)[:, None]
+    with torch.no_grad():
+        t = teacher(x)
+        gap = {w: float(train_quadnets.distillation_loss(r["model"](x), t, 1.0)) for w, r in runs.items()}
+    assert gap[1.0] < 0.7 * gap[0.0], gap
+    rec = runs[1.0]["distillation"]
+    assert rec["weight"] == 1.0 and rec["temperature"] == 2.0 and rec["file"] == str(tdir / "recognet.pt")
+    assert rec["sha256"] == json.loads((tdir / "recognet.json").read_text())["sha256"]
+    assert "distilled from a RecogNet" in train_quadnets.model_card(tmp_path / "student1.0")
+    # the teacher is checked before anything is trained or written
+    (tdir / "recognet.pt").write_bytes((tdir / "recognet.pt").read_bytes() + b"x")
+    with pytest.raises(ValueError, match="SHA-256"):
+        train_quadnets.train(
+            "recognet", quads, tmp_path / "bad", tmp_path / "wb", steps=2, seed=0, batch=8, lr=3e-3, threads=2,
+            resume=False, synthetic=None, teacher=tdir / "recognet.pt",
+        )  # fmt: skip
+    with pytest.raises(ValueError, match="distils a RecogNet"):
+        train_quadnets.train(
+            "rejector", quads, tmp_path / "bad", tmp_path / "wb", steps=2, seed=0, batch=8, lr=3e-3, threads=2,
+            resume=False, synthetic=None, teacher=tdir / "recognet.pt",
+        )  # fmt: skip
+    assert not (tmp_path / "bad").exists() and not (tmp_path / "wb").exists()
+
+
 def test_load_refuses_wrong_files(tmp_path):
     p = tmp_path / "r.pt"
     sha = quadnets.export_rejector(quadnets.RejectorNet(), p)

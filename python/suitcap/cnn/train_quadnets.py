@@ -6,6 +6,7 @@
     python -m suitcap.cnn.train_quadnets rejector --quads QUADS --out models/quadnets [--steps N]
     python -m suitcap.cnn.train_quadnets recognet --quads QUADS --out models/quadnets [--steps N]
     python -m suitcap.cnn.train_quadnets ensemble --members A/recognet.pt B/recognet.pt --quads QUADS --out DIR
+    python -m suitcap.cnn.train_quadnets recognet --teacher DIR/recognet.pt --quads QUADS --out OUT   # distil
 
 Seeded (numpy + torch), ``--threads`` CPU threads (or CUDA when available and ``--device cuda``).
 Checkpoints go to ``--work`` (``--resume`` continues from the last one); the result is
@@ -18,6 +19,11 @@ of the square (so a positive stays positive); displaced-corner negatives come fr
 RecogNet — much harsher: a random homography (corner error up to ~5 % of the side), small
 rotations, elastic warps, blur, noise and exposure changes, on real upright positives and the
 synthetic squares.
+
+Distillation (``--teacher``, RecogNet only): the loss is ``(1 - w)`` times the label loss plus ``w``
+times the teacher's (an ensemble's) soft targets on the same augmented batch, a temperature-``T``
+Kullback-Leibler divergence scaled by ``T²`` (Hinton et al. 2015), so one network learns what the
+ensemble reads at one network's cost.
 """
 
 from __future__ import annotations
@@ -159,6 +165,36 @@ def recognet_loss(logits: torch.Tensor, y: torch.Tensor, smoothing: float = 0.05
     return -(target * logp).sum(2).mean() * 2
 
 
+def distillation_loss(logits: torch.Tensor, teacher: torch.Tensor, temperature: float = 2.0) -> torch.Tensor:
+    """KL(teacher || student) of both heads' softmax at ``temperature``, times temperature² (so its gradient
+    keeps the label loss's scale), summed over the heads and averaged over the batch like recognet_loss."""
+    t = float(temperature)
+    pt = torch.softmax(teacher / t, dim=2)
+    kl = (pt * (torch.log_softmax(teacher / t, dim=2) - torch.log_softmax(logits / t, dim=2))).sum(2)
+    return kl.mean() * 2 * t * t
+
+
+def load_teacher(path: Path):
+    """A RecogNet or ensemble file with its training record ``<file>.json`` beside it (SHA-256 checked):
+    (the model, a summary of the record for the student's)."""
+    path = Path(path)
+    rec = path.with_suffix(".json")
+    if not rec.is_file():
+        raise FileNotFoundError(f"{path}: no training record {rec} beside it")
+    info = json.loads(rec.read_text())
+    if info.get("net") != "recognet":
+        raise ValueError(f"{rec}: net {info.get('net')!r}, a teacher must be a RecogNet or an ensemble of them")
+    model = qn.load(path, qn.RECOGNET_FORMAT, info.get("sha256", ""))
+    summary = {
+        "file": str(path),
+        "sha256": info.get("sha256"),
+        "ensemble": bool(info.get("ensemble")),
+        "members": [m.get("sha256") for m in info.get("members", [])],
+        "metrics": info.get("metrics", {}),
+    }
+    return model, summary
+
+
 def upright(d: dict):
     """Upright images and codes of the positives of a split."""
     keep = np.flatnonzero(d["label"] >= 0)
@@ -257,7 +293,16 @@ def train(
     device: str = "cpu",
     augment: bool = True,
     real_fraction: float | None = None,
+    teacher: Path | None = None,
+    distill: float = 0.7,
+    temperature: float = 2.0,
 ) -> dict:
+    if teacher is not None and net != "recognet":
+        raise ValueError(f"--teacher distils a RecogNet, not a {net}")
+    if not 0.0 <= distill <= 1.0 or not temperature > 0:
+        raise ValueError(f"distillation weight {distill} must be in [0, 1] and temperature {temperature} > 0")
+    # the teacher is read (and its SHA-256 checked) before any data or training
+    teacher_model, teacher_info = load_teacher(teacher) if teacher is not None else (None, None)
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
     rng = np.random.default_rng(seed)
@@ -306,7 +351,12 @@ def train(
             loss = bce(model(x.to(device)), y.to(device))
         else:
             x, y = recognet_batch(rng, pix, codes, idx, augment, negatives)
-            loss = recognet_loss(model(x.to(device)), y.to(device))
+            logits = model(x.to(device))
+            loss = recognet_loss(logits, y.to(device))
+            if teacher_model is not None:
+                with torch.no_grad():
+                    soft = teacher_model(x).to(device)
+                loss = (1 - distill) * loss + distill * distillation_loss(logits, soft, temperature)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -365,6 +415,8 @@ def train(
         info["data"]["real_positives"] = int(n_real)
         info["data"]["synthetic"] = int(len(codes) - n_real)
         info["data"]["real_fraction"] = real_fraction
+        if teacher_info is not None:
+            info["distillation"] = teacher_info | {"weight": distill, "temperature": temperature}
         if synthetic is not None and "meta" in z.files:
             sm = json.loads(str(z["meta"]))
             info["data"]["synthetic_pool"] = {
@@ -462,6 +514,20 @@ def _capture_names(captures: list) -> str:
     return f"{names[0]} … {names[-1]} ({len(names)} captures)"
 
 
+def _distillation_lines(i: dict) -> list[str]:
+    t = i.get("distillation")
+    if not t:
+        return []
+    kind = f"an ensemble of {len(t['members'])} RecogNets" if t.get("ensemble") else "a RecogNet"
+    test = t.get("metrics", {}).get("test", {}).get("accuracy")
+    return [
+        f"- distilled from {kind} (SHA-256 `{t['sha256']}`"
+        + (f", test accuracy {test:.4f}" if test is not None else "")
+        + f"): loss = {1 - t['weight']:.2f} x label loss + {t['weight']:.2f} x its soft targets at temperature "
+        f"{t['temperature']} (`--teacher`)"
+    ]
+
+
 def _training_lines(i: dict) -> list[str]:
     """The model card's lines on how one network was trained (from its training record)."""
     d = i["data"]
@@ -475,6 +541,7 @@ def _training_lines(i: dict) -> list[str]:
         + _capture_names(d["train"]["captures"])
         + f" (counts {d['train']['counts']})"
         + _synthetic_text(d),
+        *_distillation_lines(i),
         "- validation: " + _capture_names(d["val"]["captures"]),
         "- held out from training: the test actors, the motion `yoga` and the glyph styles `heldout` "
         "(urw-gothic-demi, rufscript)",
@@ -547,6 +614,13 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument(
+        "--teacher",
+        type=Path,
+        help="RecogNet: distil this RecogNet or ensemble (its .json beside it) into the network trained",
+    )
+    ap.add_argument("--distill", type=float, default=0.7, help="with --teacher: weight of the teacher's soft targets")
+    ap.add_argument("--temperature", type=float, default=2.0, help="with --teacher: softmax temperature")
+    ap.add_argument(
         "--real-fraction",
         type=float,
         help="RecogNet: draw the studio's squares with this probability, the synthetic ones otherwise "
@@ -569,10 +643,14 @@ def main(argv=None) -> int:
         return 0
     if a.quads is None:
         ap.error("--quads is required to train")
-    info = train(
-        a.net, a.quads, a.out, a.work, a.steps, a.seed, a.batch, a.lr, a.threads, a.resume, a.synthetic, a.device,
-        real_fraction=a.real_fraction,
-    )  # fmt: skip
+    try:
+        info = train(
+            a.net, a.quads, a.out, a.work, a.steps, a.seed, a.batch, a.lr, a.threads, a.resume, a.synthetic, a.device,
+            real_fraction=a.real_fraction, teacher=a.teacher, distill=a.distill, temperature=a.temperature,
+        )  # fmt: skip
+    except (OSError, ValueError) as e:
+        print(f"train_quadnets {a.net}: {e}", file=sys.stderr)
+        return 2
     print(json.dumps(info["metrics"], indent=1))
     print(f"{a.out / info['file']}  sha256 {info['sha256']}  ({info['seconds']:.0f} s)")
     return 0
