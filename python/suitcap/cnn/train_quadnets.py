@@ -174,17 +174,22 @@ def distillation_loss(logits: torch.Tensor, teacher: torch.Tensor, temperature: 
     return kl.mean() * 2 * t * t
 
 
-def load_teacher(path: Path):
-    """A RecogNet or ensemble file with its training record ``<file>.json`` beside it (SHA-256 checked):
-    (the model, a summary of the record for the student's)."""
-    path = Path(path)
-    rec = path.with_suffix(".json")
+def _load_recorded(path: Path):
+    """A RecogNet file and its training record ``<file>.json`` beside it: (model, record), SHA-256 checked."""
+    rec = Path(path).with_suffix(".json")
     if not rec.is_file():
         raise FileNotFoundError(f"{path}: no training record {rec} beside it")
     info = json.loads(rec.read_text())
     if info.get("net") != "recognet":
-        raise ValueError(f"{rec}: net {info.get('net')!r}, a teacher must be a RecogNet or an ensemble of them")
-    model = qn.load(path, qn.RECOGNET_FORMAT, info.get("sha256", ""))
+        raise ValueError(f"{rec}: net {info.get('net')!r}, want a RecogNet or an ensemble of them")
+    return qn.load(path, qn.RECOGNET_FORMAT, info.get("sha256", "")), info
+
+
+def load_teacher(path: Path):
+    """A RecogNet or ensemble file with its training record ``<file>.json`` beside it (SHA-256 checked):
+    (the model, a summary of the record for the student's)."""
+    path = Path(path)
+    model, info = _load_recorded(path)
     summary = {
         "file": str(path),
         "sha256": info.get("sha256"),
@@ -445,14 +450,10 @@ def ensemble(members: list[Path], quads: Path | None, out: Path) -> dict:
     before anything is written, so OUT may hold one of them."""
     infos, models = [], []
     for m in members:
-        m = Path(m)
-        rec = m.with_suffix(".json")
-        if not rec.is_file():
-            raise FileNotFoundError(f"{m}: no training record {rec} beside it")
-        info = json.loads(rec.read_text())
+        model, info = _load_recorded(Path(m))
         if info.get("ensemble"):
             raise ValueError(f"{m}: is an ensemble itself; give its members")
-        models.append(qn.load(m, qn.RECOGNET_FORMAT, info.get("sha256", "")))
+        models.append(model)
         infos.append(info)
     model = qn.RecogEnsemble(models).eval()
     metrics = {}
