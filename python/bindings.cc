@@ -1,6 +1,7 @@
 // suitcap._core: Python access to the same stages and per-image / per-frame
 // pipeline that suitcap-run uses (never a re-implementation). Errors arrive
 // as suitcap.Error (a RuntimeError) with the C++ message.
+#include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>

@@ -1,2 +1,3 @@
-suitcap_module(labeling SOURCES labeling.cc PUBLIC suitcap::stages suitcap::suit)
+suitcap_module(labeling SOURCES labeling.cc multiview.cc PUBLIC suitcap::stages suitcap::suit suitcap::camera)
 suitcap_module_test(labeling_test SOURCES labeling_test.cc LIBS suitcap::labeling opencv_imgproc)
+suitcap_module_test(multiview_test SOURCES multiview_test.cc LIBS suitcap::labeling suitcap::camera)

@@ -14,7 +14,7 @@ namespace {
 
 const std::set<std::string> kStageBlocks = {"corner_detector", "quad_classifier", "triangulator",
                                             "inpainter"};
-const std::set<std::string> kModuleBlocks = {"image", "candidate_quads", "labeling", "run"};
+const std::set<std::string> kModuleBlocks = {"image", "candidate_quads", "labeling", "multiview", "run"};
 
 template <class Opts>
 Opts ParseBlock(const std::string& source, const std::string& block, const OptionValues& values,
@@ -98,7 +98,7 @@ PipelineConfig PipelineConfig::FromYaml(const std::string& text, const std::stri
     if (!kStageBlocks.count(block) && !kModuleBlocks.count(block)) {
       ThrowInputError(source, block,
                       "unknown block (expected corner_detector, quad_classifier, triangulator, "
-                      "inpainter, image, candidate_quads, labeling, run or plugin_path)");
+                      "inpainter, image, candidate_quads, labeling, multiview, run or plugin_path)");
     }
     if (kv.second.IsNull()) {
       c.raw[block];
@@ -154,6 +154,7 @@ PipelineConfig PipelineConfig::FromYaml(const std::string& text, const std::stri
   c.candidate_quads =
       ParseBlock(source, "candidate_quads", c.raw["candidate_quads"], CandidateQuadOptions::Binder());
   c.labeling = ParseBlock(source, "labeling", c.raw["labeling"], LabelingOptions::Binder());
+  c.multiview = ParseBlock(source, "multiview", c.raw["multiview"], MultiviewOptions::Binder());
   c.run = ParseBlock(source, "run", c.raw["run"], RunSettings::Binder());
   return c;
 }

@@ -6,6 +6,7 @@
 //   candidate_quads: {max_edge_px: 60}
 //   quad_classifier: {plugin: tesseract}
 //   labeling:        {require_two_quads: false}
+//   multiview:       {enabled: true}
 //   triangulator:    {plugin: ransac}
 //   inpainter:       {plugin: none}
 //   image:           {bayer: none}
@@ -23,6 +24,7 @@
 
 #include "image/image_io.h"
 #include "labeling/labeling.h"
+#include "labeling/multiview.h"
 #include "plugin/plugin_registry.h"
 #include "quads/candidate_quads.h"
 #include "util/options.h"
@@ -53,6 +55,7 @@ struct PipelineConfig {
   ImageReadOptions image;
   CandidateQuadOptions candidate_quads;
   LabelingOptions labeling;
+  MultiviewOptions multiview;
   RunSettings run;
   // The raw key/values of every block as finally applied (for the canonical
   // dump and the hash).

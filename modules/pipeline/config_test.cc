@@ -99,6 +99,7 @@ TEST(PipelineConfig, MinimalConfigGetsDefaults) {
   EXPECT_EQ(c.run.fps, 30);
   EXPECT_EQ(c.run.overlays, "first");
   EXPECT_FALSE(c.labeling.require_two_quads);
+  EXPECT_FALSE(c.multiview.enabled);  // the paper's pipeline unless a config turns it on
   EXPECT_EQ(c.candidate_quads.max_edge_px, 60);
   EXPECT_TRUE(c.plugin_path.empty());
   // An empty block is allowed and means defaults.
@@ -203,6 +204,12 @@ TEST(PipelineConfig, BadModuleValuesNameFileBlockAndKey) {
   EXPECT_TRUE(Contains(m, "test.yaml: image: option 'bayer'"));
   m = ErrorOf([] { Parse(kConfig, {"labeling.min_confidence=1.5"}); });
   EXPECT_TRUE(Contains(m, "test.yaml: labeling: option 'min_confidence'"));
+  m = ErrorOf([] { Parse(kConfig, {"multiview.max_px=-1"}); });
+  EXPECT_TRUE(Contains(m, "test.yaml: multiview: option 'max_px'"));
+  m = ErrorOf([] { Parse(kConfig, {"multiview.enabled=maybe"}); });
+  EXPECT_TRUE(Contains(m, "test.yaml: multiview: option 'enabled'"));
+  m = ErrorOf([] { Parse(kConfig, {"multiview.complete_rounds=99"}); });
+  EXPECT_TRUE(Contains(m, "multiview: option 'complete_rounds'"));
 }
 
 TEST(PipelineConfig, HashIgnoresFormattingButNotValues) {

@@ -92,23 +92,65 @@ ImageResult Pipeline::ProcessImage(Worker& w, const cv::Mat& grey, const Suit& s
 }
 
 FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
-                                   const std::vector<const ImageResult*>& images) const {
+                                   const std::vector<const ImageResult*>& images, const Suit* suit) const {
   FrameResult fr;
   fr.frame = frame;
-  std::vector<Observation> obs;
+  std::vector<ViewLabels> views;
   for (const ImageResult* img : images) {
-    for (const auto& [det, id] : img->labeling.labels) {
-      Observation o;
-      o.corner_id = id;
-      o.camera = img->camera_index;
-      o.pixel = Eigen::Vector2d(img->corners.at(det).x, img->corners.at(det).y);
-      obs.push_back(o);
-    }
+    ViewLabels v;
+    v.camera = img->camera_index;
+    v.corners = &img->corners;
+    v.labels = img->labeling.labels;
+    views.push_back(std::move(v));
   }
+  auto observations = [&]() {
+    std::vector<Observation> obs;
+    for (const ViewLabels& v : views) {
+      for (const auto& [det, id] : v.labels) {
+        Observation o;
+        o.corner_id = id;
+        o.camera = v.camera;
+        o.pixel = Eigen::Vector2d(v.corners->at(det).x, v.corners->at(det).y);
+        obs.push_back(o);
+      }
+    }
+    return obs;
+  };
+  std::vector<Observation> obs = observations();
   fr.num_observations = static_cast<int>(obs.size());
   const auto t0 = Clock::now();
   fr.points = w.triangulator->Triangulate(rig, obs);
   fr.triangulate_ms = Ms(t0, Clock::now());
+  if (config_.multiview.enabled && suit != nullptr) {
+    const auto t1 = Clock::now();
+    fr.multiview = true;
+    const MultiviewOptions& mo = config_.multiview;
+    const auto neighbours = GridNeighbours(*suit);
+    MultiviewCounts& mc = fr.multiview_counts;
+    auto check = [&]() {
+      const MultiviewCounts c = CheckLabelsAcrossViews(rig, neighbours, fr.points, mo, &views);
+      mc.added += c.added;
+      mc.dropped_rejected += c.dropped_rejected;
+      mc.dropped_far += c.dropped_far;
+      mc.dropped_occluded += c.dropped_occluded;
+      mc.dropped_contradicted += c.dropped_contradicted;
+      mc.dropped_unverified += c.dropped_unverified;
+    };
+    check();
+    for (int round = 0; round < mo.complete_rounds; ++round) {
+      const CompletionProposals prop = ProposeCompletedCorners(rig, *suit, fr.points, views, mo);
+      if (prop.observations.empty()) break;
+      const std::vector<Point3> tri = w.triangulator->Triangulate(rig, prop.observations);
+      if (AcceptCompletedCorners(prop, tri, mo, &fr.points, &views, &mc) == 0) break;
+      check();  // the new points label the cameras that did not see them yet
+    }
+    obs = observations();
+    fr.num_observations = static_cast<int>(obs.size());
+    fr.points = w.triangulator->Triangulate(rig, obs);
+    fr.multiview_counts.dropped_rejected += DropRejectedLabels(fr.points, &views);
+    for (const ViewLabels& v : views) fr.view_labels.emplace_back(v.camera, v.labels);
+    fr.multiview_ms = Ms(t1, Clock::now());
+  }
   std::sort(fr.points.begin(), fr.points.end(),
             [](const Point3& a, const Point3& b) { return a.corner_id < b.corner_id; });
   return fr;
@@ -246,6 +288,25 @@ std::string FrameResultToJson(const FrameResult& r, const Rig& rig, const std::s
                    {"rejected_cameras", rej}});
   }
   j["points"] = std::move(pts);
+  if (r.multiview) {
+    json labels = json::object();
+    for (const auto& [cam, ls] : r.view_labels) {
+      json l = json::array();
+      for (const auto& [det, id] : ls) l.push_back({det, id});
+      labels[rig[cam].name()] = std::move(l);
+    }
+    j["labels"] = std::move(labels);
+    const MultiviewCounts& c = r.multiview_counts;
+    j["multiview"] = {{"added", c.added},
+                      {"dropped_rejected", c.dropped_rejected},
+                      {"dropped_far", c.dropped_far},
+                      {"dropped_occluded", c.dropped_occluded},
+                      {"dropped_contradicted", c.dropped_contradicted},
+                      {"dropped_unverified", c.dropped_unverified},
+                      {"completed_points", c.completed_points},
+                      {"completed_labels", c.completed_labels},
+                      {"ms", Round(r.multiview_ms, 1e3)}};
+  }
   return j.dump(1) + "\n";
 }
 
@@ -421,7 +482,7 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
           std::vector<const ImageResult*> imgs;
           for (const ImageResult& ir : image_results[fi])
             if (ir.camera_index >= 0) imgs.push_back(&ir);
-          FrameResult fr = pipeline.ProcessFrame(w, rig, t.frame, imgs);
+          FrameResult fr = pipeline.ProcessFrame(w, rig, t.frame, imgs, &suit);
           WriteFileAtomic(out / "frames" / (FrameName(t.frame) + ".json"), FrameResultToJson(fr, rig, hash));
           frame_results[fi] = std::move(fr);
         }
@@ -477,7 +538,9 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
   double tri_ms = 0;
   for (const FrameResult& fr : frame_results) {
     s.points += fr.points.size();
-    tri_ms += fr.triangulate_ms;
+    tri_ms += fr.triangulate_ms + fr.multiview_ms;
+    for (const auto& [cam, ls] : fr.view_labels) s.multiview_labels += ls.size();
+    s.multiview_added += fr.multiview_counts.added;
   }
   s.seconds = std::chrono::duration<double>(Clock::now() - start).count();
   std::sort(per_image_ms.begin(), per_image_ms.end());
@@ -498,6 +561,10 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
   j["threads"] = threads;
   j["counts"] = {{"corners", s.corners}, {"candidates", s.candidates}, {"accepted_quads", s.accepted_quads},
                  {"labels", s.labels},   {"points", s.points},         {"suit_corners", suit.num_corners()}};
+  if (pipeline.config().multiview.enabled) {
+    j["counts"]["multiview_labels"] = s.multiview_labels;
+    j["counts"]["multiview_added"] = s.multiview_added;
+  }
   j["timings_ms"] = {
       {"per_image_mean",
        {{"read", sums[0] / n},

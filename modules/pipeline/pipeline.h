@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "labeling/labeling.h"
+#include "labeling/multiview.h"
 #include "pipeline/capture.h"
 #include "pipeline/config.h"
 #include "plugin/plugin_registry.h"
@@ -45,6 +46,12 @@ struct FrameResult {
   std::vector<Point3> points;
   int num_observations = 0;
   double triangulate_ms = 0;
+  // With `multiview.enabled`: each image's labels after the multi-view check (Rig index, labels), the
+  // points triangulated again from them, and what the check did.
+  bool multiview = false;
+  std::vector<std::pair<int, std::vector<std::pair<int, int>>>> view_labels;
+  MultiviewCounts multiview_counts;
+  double multiview_ms = 0;
 };
 
 // The stage instances one worker thread uses.
@@ -66,9 +73,10 @@ class Pipeline {
 
   // 2D stage of one grey image.
   ImageResult ProcessImage(Worker& worker, const cv::Mat& grey, const Suit& suit) const;
-  // 3D stage of one frame from the image results of its cameras.
+  // 3D stage of one frame from the image results of its cameras; with `multiview.enabled` (and a suit)
+  // also the multi-view label check and a second triangulation.
   FrameResult ProcessFrame(Worker& worker, const Rig& rig, int frame,
-                           const std::vector<const ImageResult*>& images) const;
+                           const std::vector<const ImageResult*>& images, const Suit* suit = nullptr) const;
 
  private:
   PipelineConfig config_;
@@ -88,6 +96,7 @@ struct RunOptions {
 struct RunSummary {
   int images = 0, frames = 0, reused_images = 0;
   int64_t corners = 0, candidates = 0, accepted_quads = 0, labels = 0, points = 0;
+  int64_t multiview_labels = 0, multiview_added = 0;  // with multiview.enabled
   double seconds = 0;
 };
 

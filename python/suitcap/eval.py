@@ -294,10 +294,64 @@ def parse_run_image(r, path="<run image>"):
 # --------------------------------------------------------------------------
 # per image
 # --------------------------------------------------------------------------
-def eval_image(truth: dict, run: dict | None, tol=MATCH_PX, truth_path="<truth image>", run_path="<run image>") -> dict:
-    T = parse_truth_image(truth, truth_path)
+def _score_labels(T: dict, det: np.ndarray, labels, tol) -> dict:
+    """The labels table of one image (capture-format.md, "Labels")."""
     txy, state = T["txy"], T["state"]
     nid = len(txy)
+    n_correct, n_wrong, n_wrong_invis, n_amb_ok, n_misloc = 0, 0, 0, 0, 0
+    correct_ids = set()
+    wrong_list = []
+    finite = np.nonzero(np.isfinite(txy).all(1))[0]
+    for ci, cid in labels:
+        near = False
+        if 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
+            near = bool(np.linalg.norm(det[ci] - txy[cid]) <= tol)
+        if near and state[cid] == "visible":
+            n_correct += 1
+            correct_ids.add(cid)
+            continue
+        if near and state[cid] == "ambiguous":
+            n_amb_ok += 1
+            continue
+        n_wrong += 1
+        n_wrong_invis += int(near)
+        if not near and 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
+            n_misloc += int(np.linalg.norm(det[ci] - txy[cid]) <= MISLOCATED_PX)
+        w = {"camera": T["camera"], "frame": T["frame"], "corner_index": ci, "claimed_id": cid}
+        if 0 <= ci < len(det) and len(finite):
+            d = np.linalg.norm(txy[finite] - det[ci], axis=1)
+            k = int(np.argmin(d))
+            w.update({"nearest_id": int(finite[k]), "nearest_px": float(d[k]), "nearest_state": str(state[finite[k]])})
+        else:
+            w.update({"nearest_id": None, "nearest_px": None, "nearest_state": None})
+        wrong_list.append(w)
+    return {
+        "labels": len(labels),
+        "labels_correct": n_correct,
+        "labels_wrong": n_wrong,
+        "labels_wrong_near_invisible_truth": n_wrong_invis,
+        # the claimed corner is 1.5-3 px from the detection (localisation, folds), not another corner's id
+        "labels_wrong_mislocated": n_misloc,
+        # the rest: the label names a suit corner that is not there
+        "labels_wrong_id": n_wrong - n_wrong_invis - n_misloc,
+        "labels_ambiguous_correct": n_amb_ok,
+        "labeled_ids": len(correct_ids),
+        "_wrong_labels": wrong_list,
+    }
+
+
+def eval_image(
+    truth: dict,
+    run: dict | None,
+    tol=MATCH_PX,
+    truth_path="<truth image>",
+    run_path="<run image>",
+    multiview_labels=None,
+) -> dict:
+    """One image's tables; ``multiview_labels`` (the frame's labels for this image after the multi-view check)
+    are scored as well, under ``_multiview``."""
+    T = parse_truth_image(truth, truth_path)
+    txy, state = T["txy"], T["state"]
     vis_ids = np.nonzero(state == "visible")[0]
     amb_ids = np.nonzero(state == "ambiguous")[0]
     n_vis = int(len(vis_ids))
@@ -334,48 +388,9 @@ def eval_image(truth: dict, run: dict | None, tol=MATCH_PX, truth_path="<truth i
     )
     matched_ids = set(vis_ids[tj].tolist())
     # ---- labels ----
-    n_correct, n_wrong, n_wrong_invis, n_amb_ok, n_misloc = 0, 0, 0, 0, 0
-    correct_ids = set()
-    wrong_list = []
-    finite = np.nonzero(np.isfinite(txy).all(1))[0]
-    for ci, cid in R["labels"]:
-        near = False
-        if 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
-            near = bool(np.linalg.norm(det[ci] - txy[cid]) <= tol)
-        if near and state[cid] == "visible":
-            n_correct += 1
-            correct_ids.add(cid)
-            continue
-        if near and state[cid] == "ambiguous":
-            n_amb_ok += 1
-            continue
-        n_wrong += 1
-        n_wrong_invis += int(near)
-        if not near and 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
-            n_misloc += int(np.linalg.norm(det[ci] - txy[cid]) <= MISLOCATED_PX)
-        w = {"camera": T["camera"], "frame": T["frame"], "corner_index": ci, "claimed_id": cid}
-        if 0 <= ci < len(det) and len(finite):
-            d = np.linalg.norm(txy[finite] - det[ci], axis=1)
-            k = int(np.argmin(d))
-            w.update({"nearest_id": int(finite[k]), "nearest_px": float(d[k]), "nearest_state": str(state[finite[k]])})
-        else:
-            w.update({"nearest_id": None, "nearest_px": None, "nearest_state": None})
-        wrong_list.append(w)
-    res.update(
-        {
-            "labels": len(R["labels"]),
-            "labels_correct": n_correct,
-            "labels_wrong": n_wrong,
-            "labels_wrong_near_invisible_truth": n_wrong_invis,
-            # the claimed corner is 1.5-3 px from the detection (localisation, folds), not another corner's id
-            "labels_wrong_mislocated": n_misloc,
-            # the rest: the label names a suit corner that is not there
-            "labels_wrong_id": n_wrong - n_wrong_invis - n_misloc,
-            "labels_ambiguous_correct": n_amb_ok,
-            "labeled_ids": len(correct_ids),
-            "_wrong_labels": wrong_list,
-        }
-    )
+    res.update(_score_labels(T, det, R["labels"], tol))
+    if multiview_labels is not None:
+        res["_multiview"] = _score_labels(T, det, multiview_labels, tol)
     # ---- quads: code-level correctness (unchanged definition) ----
     squares_by_code = {s["code"]: s for s in T["squares"]}
     q_ok, q_bad = 0, 0
@@ -628,6 +643,41 @@ def _resolve_truth_dir(d):
     return d
 
 
+def _sum_labels(per_image: list, vis: int) -> dict:
+    S = lambda key: int(sum(x[key] for x in per_image))  # noqa: E731
+    return {
+        "visible": vis,
+        "labels": S("labels"),
+        "correct": S("labels_correct"),
+        "wrong": S("labels_wrong"),
+        "wrong_near_invisible_truth": S("labels_wrong_near_invisible_truth"),
+        "wrong_mislocated": S("labels_wrong_mislocated"),
+        "wrong_id": S("labels_wrong_id"),
+        "labels_ambiguous_correct": S("labels_ambiguous_correct"),
+        "labeled_ids": S("labeled_ids"),
+        "labeled_fraction": _ratio(S("labeled_ids"), vis),
+        "wrong_list": [w for x in per_image for w in x["_wrong_labels"]],
+    }
+
+
+def parse_frame_labels(r: dict, path="<run frame>"):
+    """A run frame's ``labels`` (each image's labels after the multi-view check): {camera: [(ci, cid)]}, or
+    None when the frame has none (the check was off)."""
+    if not isinstance(r, dict) or "labels" not in r:
+        return None
+    lab = r["labels"]
+    if not isinstance(lab, dict):
+        raise _bad(path, "labels", "{camera: [[corner_index, corner_id], ...]}", lab)
+    out = {}
+    for cam, ls in lab.items():
+        out[cam] = []
+        for k, x in enumerate(_list(ls, path, f"labels.{cam}")):
+            if not isinstance(x, list) or len(x) != 2:
+                raise _bad(path, f"labels.{cam}[{k}]", "[corner_index, corner_id]", x)
+            out[cam].append((_int(x[0], path, f"labels.{cam}[{k}][0]"), _int(x[1], path, f"labels.{cam}[{k}][1]")))
+    return out
+
+
 def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
     """Score run_dir against the capture (truth) folder.
 
@@ -639,12 +689,16 @@ def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
     per_image, per_frame, truth_xyz, vis_counts = [], [], [], []
     for f in frames:
         vis_count = np.zeros(0, np.int64)
+        frp = os.path.join(run_dir, "frames", f"{f:06d}.json")
+        run_frame = _load_json(frp) if os.path.isfile(frp) else None
+        mv_labels = parse_frame_labels(run_frame, frp) if run_frame is not None else None
         for cam in cams:
             tp = os.path.join(capture_dir, "truth", "images", cam, f"{f:06d}.json")
             t = _load_json(tp)
             rp = os.path.join(run_dir, "images", cam, f"{f:06d}.json")
             r = _load_json(rp) if os.path.isfile(rp) else None
-            im = eval_image(t, r, tol, truth_path=tp, run_path=rp)
+            mv = None if mv_labels is None else mv_labels.get(cam, [])
+            im = eval_image(t, r, tol, truth_path=tp, run_path=rp, multiview_labels=mv)
             per_image.append(im)
             vis = im["_vis_ids"]
             n = max(len(vis_count), int(vis.max()) + 1 if len(vis) else 0)
@@ -653,8 +707,7 @@ def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
             vis_count = np.pad(vis_count, (0, n - len(vis_count))) + v
         tpath = os.path.join(capture_dir, "truth", "frames", f"{f:06d}.json")
         tf = _load_json(tpath)
-        rp = os.path.join(run_dir, "frames", f"{f:06d}.json")
-        per_frame.append(eval_frame(tf, _load_json(rp) if os.path.isfile(rp) else None, vis_count, tpath, rp))
+        per_frame.append(eval_frame(tf, run_frame, vis_count, tpath, frp))
         truth_xyz.append(_truth_frame_xyz(tf, tpath))
         vis_counts.append(vis_count)
 
@@ -680,20 +733,9 @@ def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
         "precision": _ratio(tp, tp + fp),
         "loc_err_px": _stats(loc, LOC_PCTS),
     }
-    wrong_list = [w for x in per_image for w in x["_wrong_labels"]]
-    labels = {
-        "visible": vis,
-        "labels": S("labels", per_image),
-        "correct": S("labels_correct", per_image),
-        "wrong": S("labels_wrong", per_image),
-        "wrong_near_invisible_truth": S("labels_wrong_near_invisible_truth", per_image),
-        "wrong_mislocated": S("labels_wrong_mislocated", per_image),
-        "wrong_id": S("labels_wrong_id", per_image),
-        "labels_ambiguous_correct": S("labels_ambiguous_correct", per_image),
-        "labeled_ids": S("labeled_ids", per_image),
-        "labeled_fraction": _ratio(S("labeled_ids", per_image), vis),
-        "wrong_list": wrong_list,
-    }
+    labels = _sum_labels(per_image, vis)
+    mv_images = [x["_multiview"] for x in per_image if "_multiview" in x]
+    labels_multiview = _sum_labels(mv_images, vis) if mv_images else None
     nfv = S("fully_visible_squares", per_image)
     have_n = all(x["cm_n"] is not None for x in per_image)
     cm_n = S("cm_n", per_image) if have_n else None
@@ -760,6 +802,7 @@ def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
         "missing_frames": [x["frame"] for x in per_frame if x["missing"]],
         "corners": corners,
         "labels": labels,
+        "labels_multiview": labels_multiview,
         "quads": quads,
         "codes": codes,
         "points3d": points,
@@ -818,6 +861,14 @@ def format_table(r: dict) -> str:
         f"{lab.get('wrong_mislocated', '-')})  ambiguous-ok {lab.get('labels_ambiguous_correct', 0)}"
         f"  labeled {_f(lab['labeled_fraction'])} of {lab['visible']} visible",
     ]
+    mv = r.get("labels_multiview")
+    if mv:
+        lines.append(
+            f"Labels after the multi-view check: correct {mv['correct']}  wrong {mv['wrong']} (wrong id "
+            f"{mv['wrong_id']}, truth hidden there {mv['wrong_near_invisible_truth']}, mislocated "
+            f"{mv['wrong_mislocated']})  ambiguous-ok {mv['labels_ambiguous_correct']}  labeled "
+            f"{_f(mv['labeled_fraction'])} of {mv['visible']} visible"
+        )
     wl = lab.get("wrong_list", [])
     for w in wl[:WRONG_LABELS_SHOWN]:
         lines.append(

@@ -406,6 +406,37 @@ def test_shipped_models_label_a_heldout_scene(heldout_capture):
     assert sources == {"read", "confirmed", "inferred"}  # every path of the labeling stage is exercised
 
 
+# Session 16 (the multi-view label check, configs/cnn.yaml `multiview`): on this 4-camera scene the checked labels
+# reach 0.834 (1078 / 1292) against the images' 0.805, with the same 4 scorer's wrong labels and 0 wrong ids.
+HELDOUT_MIN_MULTIVIEW_FRACTION = 0.83  # measured 0.834
+
+
+def test_multiview_check_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):
+    """The whole pipeline (suitcap-run's code, configs/cnn.yaml) on the held-out scene: the frames' checked labels
+    name more visible corners than the images' own labels, still with no wrong id, and the 3D points stay right."""
+    import suitcap
+    from suitcap import eval as ev
+
+    core, _ = _shipped()
+    cap, run = heldout_capture, tmp_path / "run"
+    images = str(cap / "images" / "{camera}" / "{frame}.png")
+    core.run_capture(
+        os.path.join(ROOT, "configs", "cnn.yaml"), str(cap / "rig"), str(cap / "suit.json"), images, str(run), [],
+        list(suitcap.plugin_dirs()), False, True, True,
+    )  # fmt: skip
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["counts"]["multiview_added"] > 0
+    frame = json.loads(sorted((run / "frames").glob("*.json"))[0].read_text())
+    assert set(frame["multiview"]) >= {"added", "dropped_rejected", "dropped_far", "dropped_occluded"}
+    r = ev.evaluate(cap, run, c3d=None)
+    per_image, mv = r["labels"], r["labels_multiview"]
+    assert per_image["wrong_id"] <= HELDOUT_MAX_WRONG_IDS and mv["wrong_id"] <= HELDOUT_MAX_WRONG_IDS
+    assert mv["wrong"] <= HELDOUT_MAX_WRONG_LABELS
+    assert mv["labeled_fraction"] >= HELDOUT_MIN_MULTIVIEW_FRACTION, mv
+    assert mv["labeled_fraction"] >= per_image["labeled_fraction"] + 0.02, (mv, per_image)
+    assert r["points3d"]["wrong"] == 0 and r["points3d"]["points"] > 200
+
+
 def test_losses_account_for_every_visible_corner(heldout_capture):
     """suitcap.cnn.losses puts each visible corner in exactly one class, and its labeled class is the
     scorer's labeled fraction."""

@@ -246,6 +246,50 @@ def test_perfect_run_is_perfect(clean_capture, tmp_path):
     assert r["points3d"]["coverage_2plus"] == 1.0 and r["points3d"]["err_mm"]["max"] == 0.0
 
 
+def test_multiview_labels_are_scored_beside_the_images_labels(clean_capture, tmp_path):
+    """A frame's ``labels`` (each image's labels after the multi-view check) get their own table; the images'
+    labels keep theirs; a frame without them gives none; a malformed one names the file and field."""
+    cap = _load(os.path.join(clean_capture, "capture.json"))
+    run = tmp_path / "mv"
+    n_vis_half, n_images = 0, 0
+    for f in cap["frames"]:
+        frame_labels = {}
+        for cam in cap["cameras"]:
+            t = _load(os.path.join(clean_capture, "truth", "images", cam, f"{f:06d}.json"))
+            corners = [[*c["xy"], 1.0] for c in t["corners"]]
+            labels = [[i, c["id"]] for i, c in enumerate(t["corners"])]
+            _dump(str(run / "images" / cam / f"{f:06d}.json"), {"corners": corners, "labels": labels, "quads": []})
+            state = [c.get("state", "visible" if c["visible"] else "hidden") for c in t["corners"]]
+            vis = [i for i, st in enumerate(state) if st == "visible"]
+            half = vis[::2]
+            n_vis_half += len(half)
+            wrong = [[vis[1], t["corners"][vis[3]]["id"]]]  # another visible corner's id
+            frame_labels[cam] = [[i, t["corners"][i]["id"]] for i in half] + wrong
+            n_images += 1
+        tf = _load(os.path.join(clean_capture, "truth", "frames", f"{f:06d}.json"))
+        _dump(str(run / "frames" / f"{f:06d}.json"), {"frame": f, "points": tf["corners"], "labels": frame_labels})
+    r = E.evaluate(clean_capture, run)
+    assert r["labels"]["labeled_fraction"] == 1.0 and r["labels"]["wrong"] == 0
+    mv = r["labels_multiview"]
+    assert mv["labeled_ids"] == mv["correct"] == n_vis_half
+    assert mv["wrong"] == mv["wrong_id"] == n_images
+    assert mv["labeled_fraction"] == pytest.approx(n_vis_half / r["labels"]["visible"])
+    assert "Labels after the multi-view check" in E.format_table(r)
+    f0 = run / "frames" / f"{cap['frames'][0]:06d}.json"
+    d = _load(f0)
+    cam0 = cap["cameras"][0]
+    d["labels"][cam0] = [[0, "x"]]
+    _dump(str(f0), d)
+    with pytest.raises(E.EvalError, match=rf"{f0}.*labels.{cam0}\[0\]\[1\]"):
+        E.evaluate(clean_capture, run)
+    for f in cap["frames"]:
+        p = run / "frames" / f"{f:06d}.json"
+        d = _load(p)
+        del d["labels"]
+        _dump(str(p), d)
+    assert E.evaluate(clean_capture, run)["labels_multiview"] is None
+
+
 def test_match_points_greedy_one_to_one():
     rng = np.random.default_rng(3)
     truth = rng.uniform(0, 4000, size=(10000, 2))

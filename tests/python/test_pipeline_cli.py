@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import suitcap
@@ -239,6 +240,13 @@ def test_python_core_matches_the_files(capture):
     expected = np.array([c["xy"] for c in img_truth["corners"]])
     # libmrcal (C++) vs the studio's numpy projection: same convention.
     np.testing.assert_allclose(cam.project(xyz), expected, atol=1e-6)
+    # The centre and the rays come back as numpy vectors: each pixel's ray from the centre passes its point.
+    centre = np.asarray(cam.center_in_world())
+    rot = cv2.Rodrigues(np.array(cam.rt_cam_from_world[:3]))[0]
+    k = int(np.argmax(np.isfinite(expected).all(1)))
+    ray = rot.T @ np.asarray(cam.unproject(*expected[k]))
+    to_point = xyz[k] - centre
+    np.testing.assert_allclose(ray / np.linalg.norm(ray), to_point / np.linalg.norm(to_point), atol=1e-6)
     assert cameramodel is not None
     suit = core.Suit.from_file(str(capture / "suit.json"))
     sj = json.loads((capture / "suit.json").read_text())

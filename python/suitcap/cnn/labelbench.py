@@ -8,7 +8,8 @@ ring cameras, ``--frames`` frames each) of new actors (seeds 5001, 5002, ...) in
 glyph styles, cycling through the motions, runs the whole pipeline (``suitcap-run``'s code, the
 given config) on each and scores it with ``suitcap eval``. Resumable: a capture whose
 ``eval.json`` exists is not redone. Prints per capture and in total: visible corners, labeled
-2D corners, wrong labels, the labeled fraction of visible corners, and the 3D points.
+2D corners, wrong labels, the labeled fraction of visible corners, and the 3D points; with the config's
+``multiview.enabled``, the same for the labels after the multi-view check (the frames' ``labels``).
 Wrong labels are split as ``suitcap eval`` splits them: wrong ids (the claimed corner is not there),
 right ids where the truth calls the corner hidden, and mislocated ones (the claimed corner 1.5-3 px
 from the detection). Writes DIR/labelbench.json.
@@ -56,7 +57,11 @@ def run(
             )  # fmt: skip
             r = ev.evaluate(cap / "capture", cap / "run", c3d=None)
             lab = dict(r["labels"], wrong_list=r["labels"]["wrong_list"][:200])
-            atomic_write_bytes(res, json.dumps({"labels": lab, "points3d": r["points3d"], "seed": seed}).encode())
+            mv = r.get("labels_multiview")
+            if mv is not None:
+                mv = dict(mv, wrong_list=mv["wrong_list"][:200])
+            rec = {"labels": lab, "labels_multiview": mv, "points3d": r["points3d"], "seed": seed}
+            atomic_write_bytes(res, json.dumps(rec).encode())
         r = json.loads(res.read_text())
         lab, p3 = r["labels"], r["points3d"]
         row = {
@@ -73,13 +78,22 @@ def run(
             "points_wrong": p3["wrong"],
             "wrong_list": lab["wrong_list"][:20],
         }
+        mv = r.get("labels_multiview")
+        if mv is not None:
+            row["multiview"] = {
+                k: mv[k] for k in ("labels", "labeled_ids", "wrong", "wrong_id", "wrong_near_invisible_truth",
+                                   "wrong_mislocated", "labeled_fraction")
+            }  # fmt: skip
+            row["multiview"]["wrong_list"] = mv["wrong_list"][:20]
         rows.append(row)
         if progress:
             el = time.time() - t0
             print(
                 f"[labelbench] {k + 1}/{captures} seed {seed}: {row['labels']} labels, {row['wrong']} wrong "
                 f"({row['wrong_id']} wrong ids), "
-                f"labeled {row['labeled_fraction']:.3f}; {el:.0f} s, ETA {el / (k + 1) * (captures - k - 1):.0f} s",
+                f"labeled {row['labeled_fraction']:.3f}"
+                + _multiview_progress(row)
+                + f"; {el:.0f} s, ETA {el / (k + 1) * (captures - k - 1):.0f} s",
                 file=sys.stderr,
                 flush=True,
             )
@@ -98,9 +112,23 @@ def run(
         )  # fmt: skip
     }
     tot["labeled_fraction_mean"] = sum(r["labeled_fraction"] for r in rows) / max(len(rows), 1)
+    mv_rows = [r["multiview"] for r in rows if "multiview" in r]
+    if mv_rows and len(mv_rows) == len(rows):
+        keys = ("labels", "labeled_ids", "wrong", "wrong_id", "wrong_near_invisible_truth", "wrong_mislocated")
+        tot["multiview"] = {k: sum(r[k] for r in mv_rows) for k in keys}
     summary = {"config": str(config), "frames": frames, "captures": rows, "total": tot}
     atomic_write_bytes(out / "labelbench.json", json.dumps(summary, indent=1).encode())
     return summary
+
+
+def _multiview_progress(row: dict) -> str:
+    m = row.get("multiview")
+    if m is None:
+        return ""
+    return (
+        f"; after the multi-view check {m['labels']} labels, {m['wrong']} wrong ({m['wrong_id']} wrong ids), "
+        f"labeled {m['labeled_fraction']:.3f}"
+    )
 
 
 def main(argv=None) -> int:
@@ -123,6 +151,14 @@ def main(argv=None) -> int:
         f"labeled fraction of visible corners {t['labeled_ids'] / max(t['visible'], 1):.4f} (per capture mean "
         f"{t['labeled_fraction_mean']:.4f}); 3D points {t['points']}, wrong {t['points_wrong']}"
     )
+    m = t.get("multiview")
+    if m:
+        print(
+            f"after the multi-view check: {m['labels']} labeled 2D corners, {m['wrong']} wrong labels (wrong ids "
+            f"{m['wrong_id']}, truth hidden there {m['wrong_near_invisible_truth']}, mislocated 1.5-3 px "
+            f"{m['wrong_mislocated']}), labeled fraction of visible corners "
+            f"{m['labeled_ids'] / max(t['visible'], 1):.4f}"
+        )
     return 0
 
 

@@ -1,0 +1,441 @@
+#include "labeling/multiview.h"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <unordered_map>
+#include <unordered_set>
+
+namespace suitcap {
+
+bool MultiviewOptions::Check(std::string* error) const {
+  if (!(max_px > 0)) {
+    *error = "'max_px': must be > 0";
+    return false;
+  }
+  if (min_neighbours < 0 || min_neighbours > 4) {
+    *error = "'min_neighbours': must be in [0, 4]";
+    return false;
+  }
+  if (!(neighbour_px > 0)) {
+    *error = "'neighbour_px': must be > 0";
+    return false;
+  }
+  if (!(min_cos >= -1 && min_cos <= 1)) {
+    *error = "'min_cos': must be in [-1, 1] (-1: off)";
+    return false;
+  }
+  if (!(drop_px > 0)) {
+    *error = "'drop_px': must be > 0";
+    return false;
+  }
+  if (!(occluder_mm >= 0)) {
+    *error = "'occluder_mm': must be >= 0";
+    return false;
+  }
+  if (complete_rounds < 0 || complete_rounds > 20) {
+    *error = "'complete_rounds': must be in [0, 20] (0: off)";
+    return false;
+  }
+  if (!(complete_tolerance > 0 && complete_tolerance < 0.5)) {
+    *error = "'complete_tolerance': must be in (0, 0.5)";
+    return false;
+  }
+  if (!(complete_isolation >= complete_tolerance && complete_isolation <= 1)) {
+    *error = "'complete_isolation': must be in [complete_tolerance, 1]";
+    return false;
+  }
+  if (!(complete_max_px > 0)) {
+    *error = "'complete_max_px': must be > 0";
+    return false;
+  }
+  if (!(complete_max_error > 0 && complete_max_error < 1)) {
+    *error = "'complete_max_error': must be in (0, 1)";
+    return false;
+  }
+  if (!(border_px >= 0)) {
+    *error = "'border_px': must be >= 0";
+    return false;
+  }
+  return true;
+}
+
+OptionBinder<MultiviewOptions> MultiviewOptions::Binder() {
+  OptionBinder<MultiviewOptions> b;
+  b.Add("enabled", &MultiviewOptions::enabled,
+        "check and complete each image's labels against the frame's triangulated points, then triangulate "
+        "again")
+      .Add("max_px", &MultiviewOptions::max_px,
+           "an unlabeled detection takes a point's id within this many pixels of its projection")
+      .Add("min_neighbours", &MultiviewOptions::min_neighbours,
+           "... when at least this many grid neighbours of the corner project onto other detections at the "
+           "offsets of their projections (0-4)")
+      .Add("neighbour_px", &MultiviewOptions::neighbour_px, "... each within this many pixels")
+      .Add("min_cos", &MultiviewOptions::min_cos,
+           "... and the surface through the corner and its triangulated neighbours faces the camera with at "
+           "least this cosine (-1: off)")
+      .Add("drop_px", &MultiviewOptions::drop_px,
+           "drop a label more than this many pixels from its point's projection")
+      .Add(
+          "occluder_mm", &MultiviewOptions::occluder_mm,
+          "drop (and add no) label at a detection onto which another point projects (within drop_px) that is "
+          "this much nearer the camera")
+      .Add("border_px", &MultiviewOptions::border_px,
+           "add no label within this many pixels of the image edge")
+      .Add("drop_unverified", &MultiviewOptions::drop_unverified,
+           "drop labels whose id no other camera of the frame labeled")
+      .Add("complete_rounds", &MultiviewOptions::complete_rounds,
+           "rounds of square completion in 3D: corners without a point predicted from three triangulated "
+           "corners "
+           "of a square, found in the images, triangulated and checked (0: off)")
+      .Add("complete_tolerance", &MultiviewOptions::complete_tolerance,
+           "... the detection within this part of the projected side of the prediction")
+      .Add("complete_isolation", &MultiviewOptions::complete_isolation,
+           "... and the only one within this part of the side")
+      .Add("complete_max_px", &MultiviewOptions::complete_max_px,
+           "... a completed point's largest mean reprojection error")
+      .Add("complete_max_error", &MultiviewOptions::complete_max_error,
+           "... and its largest distance from the prediction, as a part of the square's side");
+  return b;
+}
+
+std::vector<std::vector<CornerId>> GridNeighbours(const Suit& suit) {
+  std::vector<std::vector<CornerId>> nb(suit.num_corners());
+  for (const auto& sq : suit.squares()) {
+    for (int a = 0; a < 4; ++a) {
+      const CornerId u = sq[a], v = sq[(a + 1) % 4];
+      if (u < 0 || v < 0 || u >= suit.num_corners() || v >= suit.num_corners()) continue;
+      nb[u].push_back(v);
+      nb[v].push_back(u);
+    }
+  }
+  for (auto& n : nb) {
+    std::sort(n.begin(), n.end());
+    n.erase(std::unique(n.begin(), n.end()), n.end());
+  }
+  return nb;
+}
+
+namespace {
+
+bool Contains(const std::vector<int>& v, int x) { return std::find(v.begin(), v.end(), x) != v.end(); }
+
+// Unit normal of the least-squares plane through `pts`, turned towards `towards` (a direction).
+bool PlaneNormal(const std::vector<Eigen::Vector3d>& pts, const Eigen::Vector3d& towards,
+                 Eigen::Vector3d* n) {
+  if (pts.size() < 3) return false;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& p : pts) mean += p;
+  mean /= static_cast<double>(pts.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const auto& p : pts) cov += (p - mean) * (p - mean).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov);
+  if (es.info() != Eigen::Success) return false;
+  const Eigen::Vector3d ev = es.eigenvalues();
+  // Collinear points (a row of corners) leave the plane undetermined.
+  if (!(ev(1) > 1e-6 * std::max(ev(2), 1e-12))) return false;
+  *n = es.eigenvectors().col(0).normalized();
+  if (n->dot(towards) < 0) *n = -*n;
+  return true;
+}
+
+}  // namespace
+
+MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::vector<CornerId>>& neighbours,
+                                       const std::vector<Point3>& points, const MultiviewOptions& opt,
+                                       std::vector<ViewLabels>* views) {
+  MultiviewCounts counts;
+  std::unordered_map<int, size_t> point_of;
+  for (size_t i = 0; i < points.size(); ++i) point_of[points[i].corner_id] = i;
+  std::unordered_map<int, int> claims;  // views that labeled each id
+  for (const ViewLabels& v : *views)
+    for (const auto& [det, id] : v.labels) ++claims[id];
+  std::vector<Eigen::Vector3d> centers(rig.size());
+  for (size_t k = 0; k < rig.size(); ++k) centers[k] = rig[k].CenterInWorld();
+
+  const size_t np = points.size();
+  for (ViewLabels& v : *views) {
+    const Camera& cam = rig[v.camera];
+    const std::vector<Corner>& det = *v.corners;
+    const double w = cam.width(), h = cam.height();
+    // Each point's projection, whether it is inside the image, and its nearest detection.
+    std::vector<Eigen::Vector2d> uv(np);
+    std::vector<char> inside(np, 0);
+    std::vector<int> near(np, -1);
+    std::vector<double> dnear(np, std::numeric_limits<double>::infinity());
+    for (size_t i = 0; i < np; ++i) {
+      if (!cam.Project(points[i].xyz_mm, &uv[i]) || !uv[i].allFinite()) continue;
+      const double x = uv[i].x(), y = uv[i].y(), b = opt.border_px;
+      inside[i] = x + 0.5 >= b && y + 0.5 >= b && w - 0.5 - x >= b && h - 0.5 - y >= b;
+      if (!inside[i]) continue;
+      for (size_t j = 0; j < det.size(); ++j) {
+        const double d = std::hypot(det[j].x - x, det[j].y - y);
+        if (d < dnear[i]) {
+          dnear[i] = d;
+          near[i] = static_cast<int>(j);
+        }
+      }
+    }
+
+    // A point nearer the camera that also projects onto detection j hides the others there.
+    const Eigen::Vector3d& centre = centers[v.camera];
+    std::vector<double> depth(np);
+    for (size_t i = 0; i < np; ++i) depth[i] = (points[i].xyz_mm - centre).norm();
+    std::unordered_map<int, double> nearest_depth;  // detection -> depth of the nearest point claiming it
+    for (size_t i = 0; i < np; ++i) {
+      if (!inside[i] || near[i] < 0 || !(dnear[i] <= opt.drop_px)) continue;
+      auto [it, fresh] = nearest_depth.emplace(near[i], depth[i]);
+      if (!fresh) it->second = std::min(it->second, depth[i]);
+    }
+    auto hidden_at = [&](int j, size_t i) {
+      const auto it = nearest_depth.find(j);
+      return it != nearest_depth.end() && it->second < depth[i] - opt.occluder_mm;
+    };
+
+    // Check the labels the image gave.
+    std::vector<std::pair<int, int>> kept;
+    for (const auto& [d, id] : v.labels) {
+      const auto it = point_of.find(id);
+      if (it == point_of.end()) {
+        if (claims[id] >= 2) {
+          ++counts.dropped_contradicted;
+        } else if (opt.drop_unverified) {
+          ++counts.dropped_unverified;
+        } else {
+          kept.emplace_back(d, id);
+        }
+        continue;
+      }
+      const size_t i = it->second;
+      if (Contains(points[i].rejected_cameras, v.camera)) {
+        ++counts.dropped_rejected;
+        continue;
+      }
+      Eigen::Vector2d q;
+      if (d < 0 || d >= static_cast<int>(det.size()) || !cam.Project(points[i].xyz_mm, &q) ||
+          !(std::hypot(det[d].x - q.x(), det[d].y - q.y()) <= opt.drop_px)) {
+        ++counts.dropped_far;
+        continue;
+      }
+      if (hidden_at(d, i)) {
+        ++counts.dropped_occluded;
+        continue;
+      }
+      kept.emplace_back(d, id);
+    }
+
+    // Propose labels for unlabeled detections at the points' projections.
+    std::unordered_set<int> labeled_det, labeled_id;
+    for (const auto& [d, id] : kept) {
+      labeled_det.insert(d);
+      labeled_id.insert(id);
+    }
+    std::map<int, std::vector<int>> proposals;  // detection -> ids
+    for (size_t i = 0; i < np; ++i) {
+      const Point3& p = points[i];
+      if (!inside[i] || near[i] < 0 || !(dnear[i] <= opt.max_px)) continue;
+      if (labeled_id.count(p.corner_id) || labeled_det.count(near[i])) continue;
+      if (Contains(p.cameras, v.camera) || Contains(p.rejected_cameras, v.camera)) continue;
+      if (p.corner_id < 0 || p.corner_id >= static_cast<int>(neighbours.size())) continue;
+      const int j = near[i];
+      if (hidden_at(j, i)) continue;
+      int support = 0;
+      std::vector<Eigen::Vector3d> plane{p.xyz_mm};
+      for (CornerId q : neighbours[p.corner_id]) {
+        const auto it = point_of.find(q);
+        if (it == point_of.end()) continue;
+        const size_t k = it->second;
+        plane.push_back(points[k].xyz_mm);
+        if (!inside[k] || near[k] < 0 || near[k] == j || !(dnear[k] <= opt.neighbour_px)) continue;
+        const Eigen::Vector2d seen(det[near[k]].x - det[j].x, det[near[k]].y - det[j].y);
+        if ((seen - (uv[k] - uv[i])).norm() <= opt.neighbour_px) ++support;
+      }
+      if (support < opt.min_neighbours) continue;
+      if (opt.min_cos > -1) {
+        Eigen::Vector3d towards = Eigen::Vector3d::Zero();
+        for (int c : p.cameras) towards += (centers[c] - p.xyz_mm).normalized();
+        Eigen::Vector3d n;
+        if (!PlaneNormal(plane, towards, &n)) continue;
+        const Eigen::Vector3d view = (centers[v.camera] - p.xyz_mm).normalized();
+        if (!(n.dot(view) >= opt.min_cos)) continue;
+      }
+      proposals[j].push_back(p.corner_id);
+    }
+    for (const auto& [j, ids] : proposals) {
+      if (ids.size() != 1) continue;  // two points at one detection: neither
+      kept.emplace_back(j, ids[0]);
+      ++counts.added;
+    }
+    std::sort(kept.begin(), kept.end());
+    v.labels = std::move(kept);
+  }
+  return counts;
+}
+
+CompletionProposals ProposeCompletedCorners(const Rig& rig, const Suit& suit,
+                                            const std::vector<Point3>& points,
+                                            const std::vector<ViewLabels>& views,
+                                            const MultiviewOptions& opt) {
+  CompletionProposals out;
+  std::unordered_map<int, size_t> point_of;
+  for (size_t i = 0; i < points.size(); ++i) point_of[points[i].corner_id] = i;
+  // Predictions from every square with three triangulated corners.
+  struct Pred {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    Eigen::Vector3d normal_sum = Eigen::Vector3d::Zero();
+    double side = 0;
+    int n = 0;
+    std::vector<int> seen_by;  // cameras that labeled the predicting corners
+  };
+  std::map<int, Pred> preds;
+  for (const auto& sq : suit.squares()) {
+    for (int k = 0; k < 4; ++k) {
+      const int x = sq[k], a = sq[(k + 3) % 4], b = sq[(k + 2) % 4], c = sq[(k + 1) % 4];
+      if (point_of.count(x)) continue;
+      const auto ia = point_of.find(a), ib = point_of.find(b), ic = point_of.find(c);
+      if (ia == point_of.end() || ib == point_of.end() || ic == point_of.end()) continue;
+      const Point3 &pa = points[ia->second], &pb = points[ib->second], &pc = points[ic->second];
+      Pred& p = preds[x];
+      p.sum += pa.xyz_mm + pc.xyz_mm - pb.xyz_mm;
+      Eigen::Vector3d n = (pa.xyz_mm - pb.xyz_mm).cross(pc.xyz_mm - pb.xyz_mm);
+      Eigen::Vector3d towards = Eigen::Vector3d::Zero();
+      for (int cam : pb.cameras) towards += (rig[cam].CenterInWorld() - pb.xyz_mm).normalized();
+      if (n.dot(towards) < 0) n = -n;
+      if (n.norm() > 0) p.normal_sum += n.normalized();
+      p.side += ((pa.xyz_mm - pb.xyz_mm).norm() + (pc.xyz_mm - pb.xyz_mm).norm()) / 2;
+      ++p.n;
+    }
+  }
+  // Labels the views already give (a camera that labeled the id offers that detection).
+  std::vector<std::unordered_map<int, int>> det_of_id(views.size());
+  std::vector<std::unordered_set<int>> labeled_det(views.size());
+  for (size_t v = 0; v < views.size(); ++v) {
+    for (const auto& [d, id] : views[v].labels) {
+      det_of_id[v][id] = d;
+      labeled_det[v].insert(d);
+    }
+  }
+  for (const auto& [x, p] : preds) {
+    const Eigen::Vector3d X = p.sum / p.n;
+    const double side = p.side / p.n;
+    if (!(p.normal_sum.norm() > 0) || !(side > 0)) continue;
+    const Eigen::Vector3d normal = p.normal_sum.normalized();
+    std::vector<std::pair<int, int>> found;  // (view, detection)
+    for (size_t v = 0; v < views.size(); ++v) {
+      const Camera& cam = rig[views[v].camera];
+      const std::vector<Corner>& det = *views[v].corners;
+      const auto have = det_of_id[v].find(x);
+      if (have != det_of_id[v].end()) {
+        found.emplace_back(static_cast<int>(v), have->second);
+        continue;
+      }
+      const Eigen::Vector3d view_dir = (cam.CenterInWorld() - X).normalized();
+      if (opt.min_cos > -1 && !(normal.dot(view_dir) >= opt.min_cos)) continue;
+      // The projected side: the prediction and a point one side away along the surface.
+      Eigen::Vector2d u, u2;
+      Eigen::Vector3d along = normal.unitOrthogonal();
+      if (!cam.Project(X, &u) || !cam.Project(X + side * along, &u2) || !u.allFinite()) continue;
+      const double b = opt.border_px;
+      if (!(u.x() + 0.5 >= b && u.y() + 0.5 >= b && cam.width() - 0.5 - u.x() >= b &&
+            cam.height() - 0.5 - u.y() >= b))
+        continue;
+      // Foreshortening can shorten one direction; take the shorter of two.
+      Eigen::Vector2d u3;
+      double side_px = (u2 - u).norm();
+      if (cam.Project(X + side * normal.cross(along).normalized(), &u3))
+        side_px = std::min(side_px, (u3 - u).norm());
+      if (!(side_px > 2)) continue;
+      int best = -1, within = 0;
+      double best_d = std::numeric_limits<double>::infinity();
+      for (size_t j = 0; j < det.size(); ++j) {
+        const double d = std::hypot(det[j].x - u.x(), det[j].y - u.y());
+        if (d <= opt.complete_isolation * side_px) ++within;
+        if (d < best_d) {
+          best_d = d;
+          best = static_cast<int>(j);
+        }
+      }
+      if (best < 0 || within != 1 || !(best_d <= opt.complete_tolerance * side_px)) continue;
+      if (labeled_det[v].count(best)) continue;
+      found.emplace_back(static_cast<int>(v), best);
+    }
+    if (found.size() < 2) continue;
+    for (const auto& [v, d] : found) {
+      Observation o;
+      o.corner_id = x;
+      o.camera = views[v].camera;
+      o.pixel = Eigen::Vector2d((*views[v].corners)[d].x, (*views[v].corners)[d].y);
+      out.observations.push_back(o);
+      out.view_det.emplace_back(v, d);
+    }
+    out.predicted[x] = X;
+    out.side_mm[x] = side;
+  }
+  return out;
+}
+
+int AcceptCompletedCorners(const CompletionProposals& prop, const std::vector<Point3>& triangulated,
+                           const MultiviewOptions& opt, std::vector<Point3>* points,
+                           std::vector<ViewLabels>* views, MultiviewCounts* counts) {
+  int added = 0;
+  std::unordered_map<int, const Point3*> tri;
+  for (const Point3& p : triangulated) tri[p.corner_id] = &p;
+  // A detection two accepted points claim in one view: neither labels it.
+  std::map<std::pair<int, int>, int> claims;
+  std::vector<const Point3*> accepted;
+  for (const auto& [x, X] : prop.predicted) {
+    const auto it = tri.find(x);
+    if (it == tri.end()) continue;
+    const Point3& p = *it->second;
+    if (p.cameras.size() < 2 || !(p.mean_reproj_px <= opt.complete_max_px)) continue;
+    if (!((p.xyz_mm - X).norm() <= opt.complete_max_error * prop.side_mm.at(x))) continue;
+    accepted.push_back(&p);
+  }
+  std::unordered_set<int> accepted_ids;
+  for (const Point3* p : accepted) accepted_ids.insert(p->corner_id);
+  for (size_t k = 0; k < prop.observations.size(); ++k) {
+    const Observation& o = prop.observations[k];
+    if (!accepted_ids.count(o.corner_id)) continue;
+    const Point3& p = *tri.at(o.corner_id);
+    if (!Contains(p.cameras, o.camera)) continue;
+    ++claims[prop.view_det[k]];
+  }
+  for (const Point3* p : accepted) {
+    points->push_back(*p);
+    ++counts->completed_points;
+  }
+  for (size_t k = 0; k < prop.observations.size(); ++k) {
+    const Observation& o = prop.observations[k];
+    if (!accepted_ids.count(o.corner_id)) continue;
+    const Point3& p = *tri.at(o.corner_id);
+    if (!Contains(p.cameras, o.camera) || claims[prop.view_det[k]] != 1) continue;
+    auto& labels = (*views)[prop.view_det[k].first].labels;
+    const std::pair<int, int> lab(prop.view_det[k].second, o.corner_id);
+    if (std::find(labels.begin(), labels.end(), lab) != labels.end()) continue;  // the camera's own label
+    labels.push_back(lab);
+    ++added;
+  }
+  for (auto& v : *views) std::sort(v.labels.begin(), v.labels.end());
+  counts->completed_labels += added;
+  return added;
+}
+
+int DropRejectedLabels(const std::vector<Point3>& points, std::vector<ViewLabels>* views) {
+  std::unordered_map<int, const Point3*> point_of;
+  for (const Point3& p : points) point_of[p.corner_id] = &p;
+  int dropped = 0;
+  for (ViewLabels& v : *views) {
+    auto& l = v.labels;
+    const auto end = std::remove_if(l.begin(), l.end(), [&](const std::pair<int, int>& lab) {
+      const auto it = point_of.find(lab.second);
+      return it != point_of.end() && Contains(it->second->rejected_cameras, v.camera);
+    });
+    dropped += static_cast<int>(l.end() - end);
+    l.erase(end, l.end());
+  }
+  return dropped;
+}
+
+}  // namespace suitcap

@@ -1,0 +1,112 @@
+// Labels checked and completed across the cameras of a frame (docs/cnn.md, "The multi-view label check").
+//
+// The per-image labeling names a corner only where the codes around it are read in that image. Once a frame
+// is triangulated, every 3D point says where its corner must be in each camera:
+//   * a 2D label whose camera the triangulator rejected as an outlier for that id is dropped; so is one
+//     more than `drop_px` from its point's projection, and one whose id other cameras also claimed but
+//     that no 3D point came from (their views disagree);
+//   * so is one at a detection onto which another point projects (within `drop_px`) that is `occluder_mm`
+//     nearer the camera: the labeled corner is behind that surface;
+//   * with `drop_unverified`, so is one whose id no other camera labeled (nothing can confirm it);
+//   * an unlabeled detection within `max_px` of a point's projection into a camera that did not label it
+//     takes the point's id when the 2D neighbourhood agrees with the 3D one: at least `min_neighbours` of
+//     the corner's neighbours in the suit's grid project within `neighbour_px` of other detections, at the
+//     offsets their projections have, and the surface (a plane through the corner and its triangulated
+//     neighbours, turned towards the cameras that labeled it) faces the camera with cos >= `min_cos`;
+//     a detection or an id proposed twice in one image, or one a nearer point hides, is left out.
+// Projections within `border_px` of the image edge add nothing.
+//
+// Corners no two cameras labeled get no point, so nothing above can label them. Square completion in 3D
+// (`complete_rounds`): a square of the checkerboard (white or black) whose other three corners are
+// triangulated predicts its fourth at p_prev + p_next - p_opposite (the mean over the squares that predict
+// it). In each camera where that surface faces the camera, the one detection within `complete_tolerance` x
+// the projected side of the prediction's projection (and alone within `complete_isolation` x the side),
+// unlabeled there, is a candidate (a label the camera already gave that id is one too). The candidates are
+// triangulated like any labels; a point from at least two cameras with a mean reprojection error of at most
+// `complete_max_px`, within `complete_max_error` x the square's side of the prediction, labels its cameras'
+// detections. Each round's new points then label other cameras through the check above, and the next round
+// completes from them.
+#pragma once
+
+#include <array>
+#include <map>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "camera/camera.h"
+#include "stages/types.h"
+#include "suit/suit.h"
+#include "util/options.h"
+
+namespace suitcap {
+
+struct MultiviewOptions {
+  bool enabled = false;
+  double max_px = 0.8;
+  int min_neighbours = 2;
+  double neighbour_px = 1.5;
+  double min_cos = 0.2;
+  double drop_px = 2.0;
+  double occluder_mm = 15.0;
+  double border_px = 3.0;
+  bool drop_unverified = false;
+  int complete_rounds = 0;
+  double complete_tolerance = 0.15;
+  double complete_isolation = 0.5;
+  double complete_max_px = 0.5;
+  double complete_max_error = 0.25;
+
+  bool Check(std::string* error) const;
+  static OptionBinder<MultiviewOptions> Binder();
+};
+
+// One image of the frame: its camera (a Rig index), detections and labels ([detection, corner id]).
+struct ViewLabels {
+  int camera = -1;
+  const std::vector<Corner>* corners = nullptr;
+  std::vector<std::pair<int, int>> labels;
+};
+
+struct MultiviewCounts {
+  int added = 0;
+  int dropped_rejected = 0;      // the triangulator rejected this camera for the id
+  int dropped_far = 0;           // more than drop_px from the point's projection
+  int dropped_occluded = 0;      // a nearer point projects onto the same detection
+  int dropped_contradicted = 0;  // other cameras claimed the id too, and no point came of it
+  int dropped_unverified = 0;    // no other camera labeled the id (drop_unverified)
+  int completed_points = 0;      // points that square completion in 3D added
+  int completed_labels = 0;      // ... and the labels they gave
+};
+
+// The corners that share an edge of a square of the checkerboard with each corner.
+std::vector<std::vector<CornerId>> GridNeighbours(const Suit& suit);
+
+// Checks and completes `views`' labels against `points` (the frame's triangulation from those labels).
+MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::vector<CornerId>>& neighbours,
+                                       const std::vector<Point3>& points, const MultiviewOptions& options,
+                                       std::vector<ViewLabels>* views);
+
+// Square completion in 3D, step 1: the predicted positions of corners without a point and their candidate
+// detections, as observations to triangulate (`view_det[k]`: the view and detection of `observations[k]`).
+struct CompletionProposals {
+  std::vector<Observation> observations;
+  std::vector<std::pair<int, int>> view_det;
+  std::map<int, Eigen::Vector3d> predicted;  // id -> predicted position
+  std::map<int, double> side_mm;             // id -> the predicting squares' mean side
+};
+CompletionProposals ProposeCompletedCorners(const Rig& rig, const Suit& suit,
+                                            const std::vector<Point3>& points,
+                                            const std::vector<ViewLabels>& views,
+                                            const MultiviewOptions& options);
+
+// Step 2: keeps the triangulated proposals that pass (appends them to `points`) and labels their detections
+// in `views`; returns the labels added (counts.completed_points / completed_labels updated).
+int AcceptCompletedCorners(const CompletionProposals& proposals, const std::vector<Point3>& triangulated,
+                           const MultiviewOptions& options, std::vector<Point3>* points,
+                           std::vector<ViewLabels>* views, MultiviewCounts* counts);
+
+// Drops the labels of the cameras each point rejected (after a second triangulation); returns how many.
+int DropRejectedLabels(const std::vector<Point3>& points, std::vector<ViewLabels>* views);
+
+}  // namespace suitcap
