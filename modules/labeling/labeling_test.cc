@@ -12,6 +12,7 @@
 #include <utility>
 #include <vector>
 
+#include "labeling/testing.h"
 #include "util/error.h"
 
 namespace suitcap {
@@ -189,17 +190,7 @@ TEST(Labeling, BadCandidateIndexIsAnError) {
 //   8 ---- 9 ----10 ----11
 //   |  BA  |      |  DC  |
 //  12 ----13     14 ----15
-Suit GridSuit() {
-  return Suit::FromJson(R"({
-    "format": "suitcap.suit", "version": 1, "name": "grid",
-    "alphabet": "ABCDEF", "num_corners": 16,
-    "codes": [ {"code": "AB", "corners": [0, 1, 5, 4]},
-               {"code": "CD", "corners": [2, 3, 7, 6]},
-               {"code": "EF", "corners": [5, 6, 10, 9]},
-               {"code": "BA", "corners": [8, 9, 13, 12]},
-               {"code": "DC", "corners": [10, 11, 15, 14]} ] })",
-                        "grid-suit");
-}
+using test_util::GridSuit;
 
 // Candidate k of the image is square k of the suit, its corners starting at
 // the code's corner kGridStart[k] (the generator does not know the upright).

@@ -88,8 +88,7 @@ OptionBinder<MultiviewOptions> MultiviewOptions::Binder() {
            "drop labels whose id no other camera of the frame labeled")
       .Add("complete_rounds", &MultiviewOptions::complete_rounds,
            "rounds of square completion in 3D: corners without a point predicted from three triangulated "
-           "corners "
-           "of a square, found in the images, triangulated and checked (0: off)")
+           "corners of a square, found in the images, triangulated and checked (0: off)")
       .Add("complete_tolerance", &MultiviewOptions::complete_tolerance,
            "... the detection within this part of the projected side of the prediction")
       .Add("complete_isolation", &MultiviewOptions::complete_isolation,

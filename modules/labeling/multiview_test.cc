@@ -6,41 +6,14 @@
 #include <algorithm>
 #include <cmath>
 
+#include "camera/testing.h"
+#include "labeling/testing.h"
+
 namespace suitcap {
 namespace {
 
-//   0 ---- 1      2 ---- 3          the labeling test's grid suit: five code squares,
-//   |  AB  |      |  CD  |          four black ones between them
-//   4 ---- 5 ---- 6 ---- 7
-//          |  EF  |
-//   8 ---- 9 ----10 ----11
-//   |  BA  |      |  DC  |
-//  12 ----13     14 ----15
-Suit GridSuit() {
-  return Suit::FromJson(R"({
-    "format": "suitcap.suit", "version": 1, "name": "grid",
-    "alphabet": "ABCDEF", "num_corners": 16,
-    "codes": [ {"code": "AB", "corners": [0, 1, 5, 4]},
-               {"code": "CD", "corners": [2, 3, 7, 6]},
-               {"code": "EF", "corners": [5, 6, 10, 9]},
-               {"code": "BA", "corners": [8, 9, 13, 12]},
-               {"code": "DC", "corners": [10, 11, 15, 14]} ] })",
-                        "grid-suit");
-}
-
-std::array<double, 6> LookAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target) {
-  const Eigen::Vector3d z = (target - centre).normalized();
-  const Eigen::Vector3d x = Eigen::Vector3d(0, 1, 0).cross(z).normalized();
-  const Eigen::Vector3d y = z.cross(x);
-  Eigen::Matrix3d R;
-  R.row(0) = x;
-  R.row(1) = y;
-  R.row(2) = z;
-  const Eigen::AngleAxisd aa(R);
-  const Eigen::Vector3d r = aa.angle() * aa.axis();
-  const Eigen::Vector3d t = -R * centre;
-  return {r.x(), r.y(), r.z(), t.x(), t.y(), t.z()};
-}
+using test_util::GridSuit;  // the labeling test's grid: five code squares, four black ones
+using test_util::LookAt;
 
 // Cameras 0-2 in front of the grid (z < 0), camera 3 behind it.
 Rig MakeRig() {
