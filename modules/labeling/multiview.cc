@@ -83,7 +83,7 @@ OptionBinder<MultiviewOptions> MultiviewOptions::Binder() {
           "drop (and add no) label at a detection onto which another point projects (within drop_px) that is "
           "this much nearer the camera")
       .Add("border_px", &MultiviewOptions::border_px,
-           "add no label within this many pixels of the image edge")
+           "add no label less than this many pixels inside the outermost pixel centres")
       .Add("drop_unverified", &MultiviewOptions::drop_unverified,
            "drop labels whose id no other camera of the frame labeled")
       .Add("complete_rounds", &MultiviewOptions::complete_rounds,
@@ -120,6 +120,11 @@ std::vector<std::vector<CornerId>> GridNeighbours(const Suit& suit) {
 namespace {
 
 bool Contains(const std::vector<int>& v, int x) { return std::find(v.begin(), v.end(), x) != v.end(); }
+
+// At least `margin` pixels inside the outermost pixel centres (the studio's visibility margin, studio.md).
+bool InsideMargin(double x, double y, double w, double h, double margin) {
+  return x >= margin && y >= margin && x <= w - 1 - margin && y <= h - 1 - margin;
+}
 
 // Unit normal of the least-squares plane through `pts`, turned towards `towards` (a direction).
 bool PlaneNormal(const std::vector<Eigen::Vector3d>& pts, const Eigen::Vector3d& towards,
@@ -166,8 +171,8 @@ MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::ve
     std::vector<double> dnear(np, std::numeric_limits<double>::infinity());
     for (size_t i = 0; i < np; ++i) {
       if (!cam.Project(points[i].xyz_mm, &uv[i]) || !uv[i].allFinite()) continue;
-      const double x = uv[i].x(), y = uv[i].y(), b = opt.border_px;
-      inside[i] = x + 0.5 >= b && y + 0.5 >= b && w - 0.5 - x >= b && h - 0.5 - y >= b;
+      const double x = uv[i].x(), y = uv[i].y();
+      inside[i] = InsideMargin(x, y, w, h, opt.border_px);
       if (!inside[i]) continue;
       for (size_t j = 0; j < det.size(); ++j) {
         const double d = std::hypot(det[j].x - x, det[j].y - y);
@@ -336,10 +341,7 @@ CompletionProposals ProposeCompletedCorners(const Rig& rig, const Suit& suit,
       Eigen::Vector2d u, u2;
       Eigen::Vector3d along = normal.unitOrthogonal();
       if (!cam.Project(X, &u) || !cam.Project(X + side * along, &u2) || !u.allFinite()) continue;
-      const double b = opt.border_px;
-      if (!(u.x() + 0.5 >= b && u.y() + 0.5 >= b && cam.width() - 0.5 - u.x() >= b &&
-            cam.height() - 0.5 - u.y() >= b))
-        continue;
+      if (!InsideMargin(u.x(), u.y(), cam.width(), cam.height(), opt.border_px)) continue;
       // Foreshortening can shorten one direction; take the shorter of two.
       Eigen::Vector2d u3;
       double side_px = (u2 - u).norm();

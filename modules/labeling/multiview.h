@@ -14,7 +14,8 @@
 //     offsets their projections have, and the surface (a plane through the corner and its triangulated
 //     neighbours, turned towards the cameras that labeled it) faces the camera with cos >= `min_cos`;
 //     a detection or an id proposed twice in one image, or one a nearer point hides, is left out.
-// Projections within `border_px` of the image edge add nothing.
+// Projections less than `border_px` inside the outermost pixel centres add nothing (the studio calls those
+// corners hidden).
 //
 // Corners no two cameras labeled get no point, so nothing above can label them. Square completion in 3D
 // (`complete_rounds`): a square of the checkerboard (white or black) whose other three corners are

@@ -12,7 +12,7 @@
 namespace suitcap {
 namespace {
 
-using test_util::GridSuit;  // the labeling test's grid: five code squares, four black ones
+using test_util::GridSuit;  // five code squares; no black square has four white edges
 using test_util::LookAt;
 
 // Cameras 0-2 in front of the grid (z < 0), camera 3 behind it.
@@ -107,6 +107,34 @@ TEST(Multiview, AddsNothingWhereTheSurfaceFacesAwayOrTheNeighboursAreMissing) {
     views[0].camera = 2;
     views[0].corners = &det;
     EXPECT_EQ(CheckLabelsAcrossViews(rig, GridNeighbours(suit), pts, opt, &views).added, 0);
+  }
+}
+
+TEST(Multiview, AddsNothingInsideTheStudiosBorderMargin) {
+  const Suit suit = GridSuit();
+  const auto pts = GridPoints();
+  const Rig base = MakeRig();
+  Eigen::Vector2d u0;
+  ASSERT_TRUE(base[2].Project(pts[0].xyz_mm, &u0));
+  for (const double x0 : {2.9, 3.1}) {
+    // Camera 2 moved on its sensor so that corner 0 projects at x = x0 (the studio hides corners below 3).
+    std::vector<Camera> cams = base.cameras();
+    cams[2] = Camera::FromParameters("cam2", "LENSMODEL_PINHOLE", {2000, 2000, 639.5 - (u0.x() - x0), 479.5},
+                                     base[2].rt_cam_from_world(), 1280, 960);
+    const Rig rig(std::move(cams));
+    const auto det = Detections(rig, 2, pts);
+    EXPECT_NEAR(det[0].x, x0 + 0.1, 1e-6);
+    std::vector<ViewLabels> views(1);
+    views[0].camera = 2;
+    views[0].corners = &det;
+    MultiviewOptions opt;
+    opt.enabled = true;
+    CheckLabelsAcrossViews(rig, GridNeighbours(suit), pts, opt, &views);
+    const bool has0 = !views[0].labels.empty() && views[0].labels.front() == std::make_pair(0, 0);
+    EXPECT_EQ(has0, x0 > 3) << x0;
+    // Below the margin corner 0 is not labeled, nor are 1 and 4: their other grid neighbour (5) alone
+    // supports them.
+    EXPECT_EQ(views[0].labels.size(), x0 > 3 ? 16u : 13u) << x0;
   }
 }
 

@@ -9,7 +9,7 @@ namespace suitcap::test_util {
 //   |  AB  |      |  CD  |                 (1,1) EF
 //   4 ---- 5 ---- 6 ---- 7                 (2,0) BA  (2,2) DC
 //          |  EF  |
-//   8 ---- 9 ----10 ----11          and four black squares between them
+//   8 ---- 9 ----10 ----11
 //   |  BA  |      |  DC  |
 //  12 ----13     14 ----15
 inline Suit GridSuit() {
