@@ -100,6 +100,18 @@ OptionBinder<MultiviewOptions> MultiviewOptions::Binder() {
   return b;
 }
 
+MultiviewCounts& MultiviewCounts::operator+=(const MultiviewCounts& o) {
+  added += o.added;
+  dropped_rejected += o.dropped_rejected;
+  dropped_far += o.dropped_far;
+  dropped_occluded += o.dropped_occluded;
+  dropped_contradicted += o.dropped_contradicted;
+  dropped_unverified += o.dropped_unverified;
+  completed_points += o.completed_points;
+  completed_labels += o.completed_labels;
+  return *this;
+}
+
 std::vector<std::vector<CornerId>> GridNeighbours(const Suit& suit) {
   std::vector<std::vector<CornerId>> nb(suit.num_corners());
   for (const auto& sq : suit.squares()) {
@@ -120,6 +132,12 @@ std::vector<std::vector<CornerId>> GridNeighbours(const Suit& suit) {
 namespace {
 
 bool Contains(const std::vector<int>& v, int x) { return std::find(v.begin(), v.end(), x) != v.end(); }
+
+std::vector<Eigen::Vector3d> CameraCentres(const Rig& rig) {
+  std::vector<Eigen::Vector3d> c(rig.size());
+  for (size_t k = 0; k < rig.size(); ++k) c[k] = rig[k].CenterInWorld();
+  return c;
+}
 
 // At least `margin` pixels inside the outermost pixel centres (the studio's visibility margin, studio.md).
 bool InsideMargin(double x, double y, double w, double h, double margin) {
@@ -156,8 +174,7 @@ MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::ve
   std::unordered_map<int, int> claims;  // views that labeled each id
   for (const ViewLabels& v : *views)
     for (const auto& [det, id] : v.labels) ++claims[id];
-  std::vector<Eigen::Vector3d> centers(rig.size());
-  for (size_t k = 0; k < rig.size(); ++k) centers[k] = rig[k].CenterInWorld();
+  const std::vector<Eigen::Vector3d> centers = CameraCentres(rig);
 
   const size_t np = points.size();
   for (ViewLabels& v : *views) {
@@ -166,11 +183,12 @@ MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::ve
     const double w = cam.width(), h = cam.height();
     // Each point's projection, whether it is inside the image, and its nearest detection.
     std::vector<Eigen::Vector2d> uv(np);
-    std::vector<char> inside(np, 0);
+    std::vector<char> projected(np, 0), inside(np, 0);
     std::vector<int> near(np, -1);
     std::vector<double> dnear(np, std::numeric_limits<double>::infinity());
     for (size_t i = 0; i < np; ++i) {
       if (!cam.Project(points[i].xyz_mm, &uv[i]) || !uv[i].allFinite()) continue;
+      projected[i] = 1;
       const double x = uv[i].x(), y = uv[i].y();
       inside[i] = InsideMargin(x, y, w, h, opt.border_px);
       if (!inside[i]) continue;
@@ -217,9 +235,8 @@ MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::ve
         ++counts.dropped_rejected;
         continue;
       }
-      Eigen::Vector2d q;
-      if (d < 0 || d >= static_cast<int>(det.size()) || !cam.Project(points[i].xyz_mm, &q) ||
-          !(std::hypot(det[d].x - q.x(), det[d].y - q.y()) <= opt.drop_px)) {
+      if (d < 0 || d >= static_cast<int>(det.size()) || !projected[i] ||
+          !(std::hypot(det[d].x - uv[i].x(), det[d].y - uv[i].y()) <= opt.drop_px)) {
         ++counts.dropped_far;
         continue;
       }
@@ -285,6 +302,7 @@ CompletionProposals ProposeCompletedCorners(const Rig& rig, const Suit& suit,
   CompletionProposals out;
   std::unordered_map<int, size_t> point_of;
   for (size_t i = 0; i < points.size(); ++i) point_of[points[i].corner_id] = i;
+  const std::vector<Eigen::Vector3d> centers = CameraCentres(rig);
   // Predictions from every square with three triangulated corners.
   struct Pred {
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();
@@ -305,7 +323,7 @@ CompletionProposals ProposeCompletedCorners(const Rig& rig, const Suit& suit,
       p.sum += pa.xyz_mm + pc.xyz_mm - pb.xyz_mm;
       Eigen::Vector3d n = (pa.xyz_mm - pb.xyz_mm).cross(pc.xyz_mm - pb.xyz_mm);
       Eigen::Vector3d towards = Eigen::Vector3d::Zero();
-      for (int cam : pb.cameras) towards += (rig[cam].CenterInWorld() - pb.xyz_mm).normalized();
+      for (int cam : pb.cameras) towards += (centers[cam] - pb.xyz_mm).normalized();
       if (n.dot(towards) < 0) n = -n;
       if (n.norm() > 0) p.normal_sum += n.normalized();
       p.side += ((pa.xyz_mm - pb.xyz_mm).norm() + (pc.xyz_mm - pb.xyz_mm).norm()) / 2;
@@ -335,7 +353,7 @@ CompletionProposals ProposeCompletedCorners(const Rig& rig, const Suit& suit,
         found.emplace_back(static_cast<int>(v), have->second);
         continue;
       }
-      const Eigen::Vector3d view_dir = (cam.CenterInWorld() - X).normalized();
+      const Eigen::Vector3d view_dir = (centers[views[v].camera] - X).normalized();
       if (opt.min_cos > -1 && !(normal.dot(view_dir) >= opt.min_cos)) continue;
       // The projected side: the prediction and a point one side away along the surface.
       Eigen::Vector2d u, u2;

@@ -78,6 +78,8 @@ struct MultiviewCounts {
   int dropped_unverified = 0;    // no other camera labeled the id (drop_unverified)
   int completed_points = 0;      // points that square completion in 3D added
   int completed_labels = 0;      // ... and the labels they gave
+
+  MultiviewCounts& operator+=(const MultiviewCounts& o);
 };
 
 // The corners that share an edge of a square of the checkerboard with each corner.

@@ -127,15 +127,7 @@ FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
     const MultiviewOptions& mo = config_.multiview;
     const auto neighbours = GridNeighbours(*suit);
     MultiviewCounts& mc = fr.multiview_counts;
-    auto check = [&]() {
-      const MultiviewCounts c = CheckLabelsAcrossViews(rig, neighbours, fr.points, mo, &views);
-      mc.added += c.added;
-      mc.dropped_rejected += c.dropped_rejected;
-      mc.dropped_far += c.dropped_far;
-      mc.dropped_occluded += c.dropped_occluded;
-      mc.dropped_contradicted += c.dropped_contradicted;
-      mc.dropped_unverified += c.dropped_unverified;
-    };
+    auto check = [&]() { mc += CheckLabelsAcrossViews(rig, neighbours, fr.points, mo, &views); };
     check();
     for (int round = 0; round < mo.complete_rounds; ++round) {
       const CompletionProposals prop = ProposeCompletedCorners(rig, *suit, fr.points, views, mo);
@@ -147,7 +139,7 @@ FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
     obs = observations();
     fr.num_observations = static_cast<int>(obs.size());
     fr.points = w.triangulator->Triangulate(rig, obs);
-    fr.multiview_counts.dropped_rejected += DropRejectedLabels(fr.points, &views);
+    mc.dropped_rejected += DropRejectedLabels(fr.points, &views);
     for (const ViewLabels& v : views) fr.view_labels.emplace_back(v.camera, v.labels);
     fr.multiview_ms = Ms(t1, Clock::now());
   }
