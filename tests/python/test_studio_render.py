@@ -66,11 +66,39 @@ def test_texture_features_land_at_projection(renderer, supersample, pinhole):
     res = renderer.render(cam, verts, faces, uv, renderer.texture(tex), shade=1.0, supersample=supersample)
     assert res.radiance.shape == (cam.height, cam.width)
     truth = cam.project(pts)
+    d = _subpix(res.radiance, truth) - truth
+    err = np.linalg.norm(d, axis=1)
+    # a half-pixel convention error would show as a 0.5 px (0.7 px diagonal) bias. Measured (x, y bias; mean;
+    # max): trilinear (the default) <= 0.005 px; 0.040-0.062; 0.10-0.15 px. With 16x anisotropic filtering
+    # 0.034-0.039 and 0.075-0.086 px: its sharper texture suits cornerSubPix, but see the next test.
+    assert np.abs(d.mean(0)).max() < 0.02, d.mean(0)
+    assert err.mean() < 0.07, err.mean()
+    assert err.max() < 0.2, err.max()
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 45.0, 65.0])
+def test_features_of_a_large_atlas_land_at_projection(tilt_deg):
+    """A checkerboard inside a texture the size of a suit atlas, where llvmpipe's 16x anisotropic filtering
+    drew its X-junctions up to ~0.85 px off (p95 0.54-0.85 px at (624, 2112), exact at (4000, 4000)): the
+    default renderer (trilinear) must draw them where they project, as on a small texture."""
+    W, H, c0, r0 = 7680, 5696, 624, 2112  # the atlas of `suitcap studio --seed 3003` (a small suit)
+    cam = _camera(W=640, H=480, centre=(1000.0, 0.0, 900.0), target=(0.0, 0.0, 900.0), pinhole=True)
+    a = np.radians(tilt_deg)
+    ex, ey = np.array([np.sin(a), np.cos(a), 0.0]) * 400.0, np.array([0.0, 0.0, 400.0])
+    verts, faces, uv, tex, pts = _checker_quad(np.array([0.0, 0.0, 900.0]) - (ex + ey) / 2, ex, ey, n=16, T=96)
+    atlas = np.full((H, W), 25, np.uint8)
+    atlas[H - r0 - tex.shape[0] : H - r0, c0 : c0 + tex.shape[1]] = tex
+    uv_atlas = np.stack([(c0 + uv[:, 0] * tex.shape[1]) / W, (r0 + uv[:, 1] * tex.shape[0]) / H], 1)
+    rend = Renderer(msaa=4)
+    assert rend.anisotropy == 1.0
+    res = rend.render(cam, verts, faces, uv_atlas, rend.texture(atlas), shade=1.0)
+    truth = cam.project(pts)
+    truth = truth[(truth[:, 0] > 20) & (truth[:, 0] < 620) & (truth[:, 1] > 20) & (truth[:, 1] < 460)]
+    assert len(truth) > 100
     err = np.linalg.norm(_subpix(res.radiance, truth) - truth, axis=1)
-    # cornerSubPix itself is good to ~0.02-0.04 px on a clean oblique X-junction; a half-pixel convention
-    # error would show as a 0.5 px (0.7 px diagonal) bias
-    assert err.mean() < 0.05, err.mean()
-    assert err.max() < 0.15, err.max()
+    # measured with anisotropy 1: mean 0.048-0.050, p95 0.073-0.087 px at all three tilts
+    assert err.mean() < 0.06, err.mean()
+    assert np.percentile(err, 95) < 0.12, np.percentile(err, 95)
 
 
 def test_distortion_map_matches_unprojection():

@@ -13,7 +13,10 @@ How an image is made
    projection matrix maps canvas pixel centres to OpenGL's window-pixel centres (which sit at +0.5),
    so a camera-frame point lands exactly at ``fx x/z + cx_canvas``; there is no half-pixel shift.
    Anti-aliasing: ``msaa`` samples per pixel (the standard sample pattern, centred on the pixel).
-   Texture lookups are perspective-correct, trilinear, with the maximum anisotropy.
+   Texture lookups are perspective-correct and trilinear (mipmapped). Anisotropic filtering is off by
+   default (``anisotropy=1``): llvmpipe's anisotropic path displaces texture features in large textures
+   (a suit atlas of 7680 x 5696 texels: X-junctions drawn up to ~1 px from their projection, depending on
+   where they sit in the atlas), see :class:`Renderer`.
 2. A resolve pass averages the samples (premultiplied radiance, coverage) and takes the minimum camera
    z over the covered samples.
 3. ``cv2.remap`` carries the canvas into the distorted image through the camera's own unprojection
@@ -388,12 +391,16 @@ class Renderer:
         near_mm: float = NEAR_MM,
         far_mm: float = FAR_MM,
         cache_cameras: int = 32,
-        anisotropy: float | None = None,
+        anisotropy: float | None = 1.0,
     ):
         """``msaa``: samples per pixel (clamped to the context's maximum); ``anisotropy``: texture anisotropic
-        filtering (None: the maximum, 16 on llvmpipe; 1 makes the draw ~2x faster on llvmpipe at the cost of
-        blurrier grazing-angle texture); ``cache_cameras``: how many cameras' distortion maps to keep
-        (~50 MB each at 4000 x 2160)."""
+        filtering (default 1 = off, plain trilinear; None: the context's maximum, 16 on llvmpipe). On llvmpipe
+        anisotropic filtering moves texture features in large textures: in the studio's suit atlas the
+        rendered X-junctions sat up to ~1 px from their projection, by an amount that depends on where the
+        square lies in the atlas (tests/python/test_studio_render.py, docs/studio.md "Texture filtering").
+        Trilinear sampling is exact and ~1.5x faster; grazing surfaces come out blurrier along their short
+        axis (``supersample`` 2 sharpens them again at ~1.6x the draw time). ``cache_cameras``: how many
+        cameras' distortion maps to keep (~50 MB each at 4000 x 2160)."""
         ctx = get_context()
         self.ctx = ctx
         msaa = int(msaa)

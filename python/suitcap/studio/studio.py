@@ -51,6 +51,7 @@ COMMON = dict(
     crop=None,  # None, or [w, h]: each camera is cut to a w x h window around the actor's torso
     msaa=4,
     supersample=1.0,
+    anisotropy=1.0,  # texture anisotropic filtering; 1 = off (llvmpipe's moves features, docs/studio.md)
     motion_blur=1,  # sub-frame renders per image (1 = none)
     shutter_s=0.002,
     blur=0.6,
@@ -119,6 +120,7 @@ def _check(p):
     _num(p, "motion_start_s", 0, 1e6)
     _num(p, "msaa", 1, 16, True)
     _num(p, "supersample", 0.5, 4)
+    _num(p, "anisotropy", 1, 16)
     _num(p, "motion_blur", 1, 16, True)
     _num(p, "shutter_s", 0, 1)
     _num(p, "blur", 0, 10)
@@ -373,7 +375,7 @@ def generate(out_dir, preset: str = "demo", seed: int = 0, overrides: dict | Non
 
     # --- render -------------------------------------------------------------
     t0 = time.time()
-    renderer = Renderer(msaa=p["msaa"])
+    renderer = Renderer(msaa=p["msaa"], anisotropy=p["anisotropy"])
     tex = renderer.texture(texture)
     uv_gl = np.stack([rmesh.uv[:, 0], 1.0 - rmesh.uv[:, 1]], 1)
     lights = LightRig.studio(seed=seed)
