@@ -59,11 +59,14 @@ triangulator:
 # After each frame's triangulation, every 3D point says where its corner is in every camera: labels the other
 # views contradict are dropped, and unlabeled detections at a point's projection take its id where the grid
 # around them agrees and the surface faces the camera; the frame is then triangulated again. The checked labels
-# go to frames/<f>.json `labels` (docs/cnn.md, "The multi-view label check"; labelbench: labeled fraction
-# 0.776 -> 0.886, wrong ids 24 -> 8). drop_unverified: true also drops the labels no other camera confirms
-# (0.847, 2 wrong ids); complete_rounds: 3 adds square completion in 3D (0.893, 11 wrong ids, 3% more 3D points).
+# go to frames/<f>.json `labels` (docs/cnn.md, "The multi-view label check"; labelbench, session 17's renders:
+# labeled fraction 0.776 -> 0.889, wrong ids 38 -> 11). overrule drops a label no other camera confirms where a
+# point of another id is seen (22 -> 11 wrong ids). On session 16's renders: drop_unverified: true also drops every
+# label no other camera confirms (0.847, 2 wrong ids); complete_rounds: 3 adds square completion in 3D (0.893, 11
+# wrong ids, 3% more 3D points).
 multiview:
   enabled: true
+  overrule: true
   drop_unverified: false
   complete_rounds: 0
 inpainter:

@@ -86,6 +86,9 @@ OptionBinder<MultiviewOptions> MultiviewOptions::Binder() {
            "add no label less than this many pixels inside the outermost pixel centres")
       .Add("drop_unverified", &MultiviewOptions::drop_unverified,
            "drop labels whose id no other camera of the frame labeled")
+      .Add("overrule", &MultiviewOptions::overrule,
+           "drop a label whose id no other camera labeled where a point of another id is seen (the test that "
+           "adds labels)")
       .Add("complete_rounds", &MultiviewOptions::complete_rounds,
            "rounds of square completion in 3D: corners without a point predicted from three triangulated "
            "corners of a square, found in the images, triangulated and checked (0: off)")
@@ -107,6 +110,7 @@ MultiviewCounts& MultiviewCounts::operator+=(const MultiviewCounts& o) {
   dropped_occluded += o.dropped_occluded;
   dropped_contradicted += o.dropped_contradicted;
   dropped_unverified += o.dropped_unverified;
+  dropped_overruled += o.dropped_overruled;
   completed_points += o.completed_points;
   completed_labels += o.completed_labels;
   return *this;
@@ -215,6 +219,50 @@ MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::ve
       const auto it = nearest_depth.find(j);
       return it != nearest_depth.end() && it->second < depth[i] - opt.occluder_mm;
     };
+    // Point i is seen at its nearest detection j: within max_px, not behind another point, its grid
+    // neighbours project onto other detections at the offsets of their projections, the surface faces us.
+    auto seen_at = [&](size_t i) {
+      const Point3& p = points[i];
+      if (!inside[i] || near[i] < 0 || !(dnear[i] <= opt.max_px)) return false;
+      if (Contains(p.rejected_cameras, v.camera)) return false;
+      if (p.corner_id < 0 || p.corner_id >= static_cast<int>(neighbours.size())) return false;
+      const int j = near[i];
+      if (hidden_at(j, i)) return false;
+      int support = 0;
+      std::vector<Eigen::Vector3d> plane{p.xyz_mm};
+      for (CornerId q : neighbours[p.corner_id]) {
+        const auto it = point_of.find(q);
+        if (it == point_of.end()) continue;
+        const size_t k = it->second;
+        plane.push_back(points[k].xyz_mm);
+        if (!inside[k] || near[k] < 0 || near[k] == j || !(dnear[k] <= opt.neighbour_px)) continue;
+        const Eigen::Vector2d seen(det[near[k]].x - det[j].x, det[near[k]].y - det[j].y);
+        if ((seen - (uv[k] - uv[i])).norm() <= opt.neighbour_px) ++support;
+      }
+      if (support < opt.min_neighbours) return false;
+      if (opt.min_cos > -1) {
+        Eigen::Vector3d towards = Eigen::Vector3d::Zero();
+        for (int c : p.cameras) towards += (centers[c] - p.xyz_mm).normalized();
+        Eigen::Vector3d n;
+        if (!PlaneNormal(plane, towards, &n)) return false;
+        const Eigen::Vector3d view = (centers[v.camera] - p.xyz_mm).normalized();
+        if (!(n.dot(view) >= opt.min_cos)) return false;
+      }
+      return true;
+    };
+    // Detection -> the points whose projection is within max_px of it.
+    std::unordered_map<int, std::vector<size_t>> points_at;
+    if (opt.overrule) {
+      for (size_t i = 0; i < np; ++i)
+        if (inside[i] && near[i] >= 0 && dnear[i] <= opt.max_px) points_at[near[i]].push_back(i);
+    }
+    auto overruled = [&](int d, int id) {
+      const auto it = points_at.find(d);
+      if (it == points_at.end()) return false;
+      for (size_t i : it->second)
+        if (points[i].corner_id != id && seen_at(i)) return true;
+      return false;
+    };
 
     // Check the labels the image gave.
     std::vector<std::pair<int, int>> kept;
@@ -225,6 +273,8 @@ MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::ve
           ++counts.dropped_contradicted;
         } else if (opt.drop_unverified) {
           ++counts.dropped_unverified;
+        } else if (opt.overrule && overruled(d, id)) {
+          ++counts.dropped_overruled;
         } else {
           kept.emplace_back(d, id);
         }
@@ -258,31 +308,9 @@ MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::ve
       const Point3& p = points[i];
       if (!inside[i] || near[i] < 0 || !(dnear[i] <= opt.max_px)) continue;
       if (labeled_id.count(p.corner_id) || labeled_det.count(near[i])) continue;
-      if (Contains(p.cameras, v.camera) || Contains(p.rejected_cameras, v.camera)) continue;
-      if (p.corner_id < 0 || p.corner_id >= static_cast<int>(neighbours.size())) continue;
-      const int j = near[i];
-      if (hidden_at(j, i)) continue;
-      int support = 0;
-      std::vector<Eigen::Vector3d> plane{p.xyz_mm};
-      for (CornerId q : neighbours[p.corner_id]) {
-        const auto it = point_of.find(q);
-        if (it == point_of.end()) continue;
-        const size_t k = it->second;
-        plane.push_back(points[k].xyz_mm);
-        if (!inside[k] || near[k] < 0 || near[k] == j || !(dnear[k] <= opt.neighbour_px)) continue;
-        const Eigen::Vector2d seen(det[near[k]].x - det[j].x, det[near[k]].y - det[j].y);
-        if ((seen - (uv[k] - uv[i])).norm() <= opt.neighbour_px) ++support;
-      }
-      if (support < opt.min_neighbours) continue;
-      if (opt.min_cos > -1) {
-        Eigen::Vector3d towards = Eigen::Vector3d::Zero();
-        for (int c : p.cameras) towards += (centers[c] - p.xyz_mm).normalized();
-        Eigen::Vector3d n;
-        if (!PlaneNormal(plane, towards, &n)) continue;
-        const Eigen::Vector3d view = (centers[v.camera] - p.xyz_mm).normalized();
-        if (!(n.dot(view) >= opt.min_cos)) continue;
-      }
-      proposals[j].push_back(p.corner_id);
+      if (Contains(p.cameras, v.camera)) continue;
+      if (!seen_at(i)) continue;
+      proposals[near[i]].push_back(p.corner_id);
     }
     for (const auto& [j, ids] : proposals) {
       if (ids.size() != 1) continue;  // two points at one detection: neither

@@ -7,7 +7,10 @@
 //     that no 3D point came from (their views disagree);
 //   * so is one at a detection onto which another point projects (within `drop_px`) that is `occluder_mm`
 //     nearer the camera: the labeled corner is behind that surface;
-//   * with `drop_unverified`, so is one whose id no other camera labeled (nothing can confirm it);
+//   * with `overrule`, so is one whose id no other camera labeled at a detection where a point of another id
+//     is seen, by the test below that adds labels (its projection within `max_px`, the grid neighbours'
+//     projections on detections, the surface facing the camera): the camera misread that square;
+//   * with `drop_unverified`, so is every one whose id no other camera labeled (nothing can confirm it);
 //   * an unlabeled detection within `max_px` of a point's projection into a camera that did not label it
 //     takes the point's id when the 2D neighbourhood agrees with the 3D one: at least `min_neighbours` of
 //     the corner's neighbours in the suit's grid project within `neighbour_px` of other detections, at the
@@ -52,6 +55,7 @@ struct MultiviewOptions {
   double occluder_mm = 15.0;
   double border_px = 3.0;
   bool drop_unverified = false;
+  bool overrule = true;
   int complete_rounds = 0;
   double complete_tolerance = 0.15;
   double complete_isolation = 0.5;
@@ -76,6 +80,7 @@ struct MultiviewCounts {
   int dropped_occluded = 0;      // a nearer point projects onto the same detection
   int dropped_contradicted = 0;  // other cameras claimed the id too, and no point came of it
   int dropped_unverified = 0;    // no other camera labeled the id (drop_unverified)
+  int dropped_overruled = 0;     // ... and a point of another id is seen at its detection (overrule)
   int completed_points = 0;      // points that square completion in 3D added
   int completed_labels = 0;      // ... and the labels they gave
 

@@ -177,6 +177,46 @@ TEST(Multiview, DropsLabelsTheOtherViewsContradict) {
   EXPECT_EQ(views[0].labels.front(), std::make_pair(5, 6));
 }
 
+TEST(Multiview, OverrulesALoneLabelWhereAPointOfAnotherIdIsSeen) {
+  const Rig rig = MakeRig();
+  const Suit suit = GridSuit();
+  auto pts = GridPoints();
+  pts.erase(pts.begin() + 12);  // id 12: no point; camera 2 alone claims it
+  const auto det = Detections(rig, 2, GridPoints());
+  std::vector<ViewLabels> views(1);
+  views[0].camera = 2;
+  views[0].corners = &det;
+  // Camera 2 misread: it put id 12 on detection 6, where point 6 projects; the stray detection 16 and
+  // detection 12 (no point there) keep their lone labels.
+  views[0].labels = {{6, 12}, {16, 13}, {12, 14}};
+  pts.erase(pts.begin() + 12, pts.begin() + 14);  // ids 13, 14 have no point either
+  MultiviewOptions opt;
+  opt.enabled = true;
+  auto v = views;
+  MultiviewCounts c = CheckLabelsAcrossViews(rig, GridNeighbours(suit), pts, opt, &v);
+  EXPECT_EQ(c.dropped_overruled, 1);
+  EXPECT_EQ(c.dropped_far + c.dropped_contradicted + c.dropped_unverified, 0);
+  EXPECT_TRUE(std::count(v[0].labels.begin(), v[0].labels.end(), std::make_pair(6, 6)));  // the point's id
+  EXPECT_TRUE(std::count(v[0].labels.begin(), v[0].labels.end(), std::make_pair(16, 13)));
+  EXPECT_TRUE(std::count(v[0].labels.begin(), v[0].labels.end(), std::make_pair(12, 14)));
+  EXPECT_FALSE(std::count(v[0].labels.begin(), v[0].labels.end(), std::make_pair(6, 12)));
+  // Where the point is not seen (here: the surface must face camera 2 more squarely than it does, cos 0.965),
+  // the lone label stays.
+  opt.min_cos = 0.99;
+  v = views;
+  c = CheckLabelsAcrossViews(rig, GridNeighbours(suit), pts, opt, &v);
+  EXPECT_EQ(c.dropped_overruled, 0);
+  EXPECT_TRUE(std::count(v[0].labels.begin(), v[0].labels.end(), std::make_pair(6, 12)));
+  // overrule: false keeps it as before.
+  opt.min_cos = 0.2;
+  opt.overrule = false;
+  v = views;
+  c = CheckLabelsAcrossViews(rig, GridNeighbours(suit), pts, opt, &v);
+  EXPECT_EQ(c.dropped_overruled, 0);
+  EXPECT_TRUE(std::count(v[0].labels.begin(), v[0].labels.end(), std::make_pair(6, 12)));
+  EXPECT_FALSE(std::count(v[0].labels.begin(), v[0].labels.end(), std::make_pair(6, 6)));
+}
+
 TEST(Multiview, APointNearerTheCameraHidesTheLabelsBehindIt) {
   const Rig rig = MakeRig();
   const Suit suit = GridSuit();

@@ -295,6 +295,7 @@ std::string FrameResultToJson(const FrameResult& r, const Rig& rig, const std::s
                       {"dropped_occluded", c.dropped_occluded},
                       {"dropped_contradicted", c.dropped_contradicted},
                       {"dropped_unverified", c.dropped_unverified},
+                      {"dropped_overruled", c.dropped_overruled},
                       {"completed_points", c.completed_points},
                       {"completed_labels", c.completed_labels},
                       {"ms", Round(r.multiview_ms, 1e3)}};

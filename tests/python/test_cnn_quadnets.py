@@ -375,9 +375,13 @@ def test_shipped_models_cpp_equals_python(heldout_capture, optimize):
 # wrong labels fell from 267 to 187 and the wrong ids from 41 to 25 (docs/cnn.md "Session 13").
 # Session 14 (RecogNet: an ensemble of session 11's network and one trained on shape-augmented synthetic squares):
 # measured 0.805 (1040 / 1292), the same 4 scorer's wrong and 0 wrong ids; the labeled-fraction bound rose from 0.79.
-HELDOUT_MIN_LABELED_FRACTION = 0.80  # measured 0.805 (1040 / 1292); session 13: 0.798
+# Session 17 re-rendered the scene with the studio's trilinear texture sampling (docs/studio.md "Texture
+# filtering"): 0.820 (1059 / 1292) labeled, 1 scorer's wrong label (mislocated, right id), 0 wrong ids. Before:
+# 0.805 (session 14; 0.798 in session 13) and 4 scorer's wrong. The bounds rose from 0.80 to 0.81 and fell from 4
+# to 2 wrong labels.
+HELDOUT_MIN_LABELED_FRACTION = 0.81
 HELDOUT_MAX_WRONG_IDS = 0  # labels naming a suit corner that is not there: measured 0
-HELDOUT_MAX_WRONG_LABELS = 4  # the scorer's count, mislocated ones included: measured 4 (one corner, right id)
+HELDOUT_MAX_WRONG_LABELS = 2  # the scorer's count, mislocated ones included
 
 
 def test_shipped_models_label_a_heldout_scene(heldout_capture):
@@ -408,7 +412,9 @@ def test_shipped_models_label_a_heldout_scene(heldout_capture):
 
 # Session 16 (the multi-view label check, configs/cnn.yaml `multiview`): on this 4-camera scene the checked labels
 # reach 0.834 (1078 / 1292) against the images' 0.805, with the same 4 scorer's wrong labels and 0 wrong ids.
-HELDOUT_MIN_MULTIVIEW_FRACTION = 0.83  # measured 0.834
+# Session 17 (trilinear studio renders; `overrule`): 0.859 (1110 / 1292) against 0.820, 1 scorer's wrong, 0 wrong
+# ids; the bound rose from 0.83 to 0.85.
+HELDOUT_MIN_MULTIVIEW_FRACTION = 0.85
 
 
 def test_multiview_check_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):

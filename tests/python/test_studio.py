@@ -33,8 +33,9 @@ def tiny(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tiny_clean(tmp_path_factory):
+    # seed 3003: a small suit whose atlas put some squares where llvmpipe's anisotropic filter moved the pattern
     out = tmp_path_factory.mktemp("studio") / "clean"
-    studio.generate(out, "tiny", seed=3, overrides=dict(noise=0.0, shot_noise=0.0, blur=0.0), progress=False)
+    studio.generate(out, "tiny", seed=3003, overrides=dict(noise=0.0, shot_noise=0.0, blur=0.0), progress=False)
     return out
 
 
@@ -96,7 +97,12 @@ def test_truth_corners_land_on_the_rendered_junctions(tiny_clean):
         errs.append(np.linalg.norm(ref - pts, axis=1)[good])
     e = np.concatenate(errs)
     assert len(e) > 300
-    assert np.median(e) < 0.1 and e.mean() < 0.1, (np.median(e), e.mean())
+    # Measured (653 corners): trilinear texture sampling, the default, median 0.084, mean 0.096, p95 0.173, p99
+    # 0.379 px; with 16x anisotropic filtering (the default before session 17) median 0.066, mean 0.155, p95 0.886,
+    # p99 0.966 px: its offsets moved whole rows of squares (docs/studio.md "Texture filtering"). cornerSubPix's
+    # own error grows with the blur of trilinear sampling on foreshortened junctions, hence the median.
+    assert np.median(e) < 0.1 and e.mean() < 0.12, (np.median(e), e.mean())
+    assert np.percentile(e, 95) < 0.3, np.percentile(e, 95)
 
 
 def _ray_hits(origin, targets, tris, chunk=256):
