@@ -138,10 +138,12 @@ def test_shipped_model_on_heldout_studio_scene(heldout_capture):
     # Session 17, the studio's trilinear texture sampling (the same model, the scene re-rendered without the
     # anisotropic filter's offsets, docs/studio.md "Texture filtering"): recall 0.9974, precision 0.698 (0.711),
     # localisation mean 0.100 px, p99 0.500 px. The precision and p99 bounds rose to 0.66 / 0.70 and 0.6 px.
+    # Session 18, the seam junctions in the truth's ignore_xy (docs/studio.md "Ignore junctions"; the same images):
+    # precision 0.710 (0.721); the bounds rose to 0.68 / 0.71.
     assert m["visible"] > 500
     assert m["recall"] >= 0.99, m
-    assert m["precision"] >= 0.66, m
-    assert m["precision_xj"] >= 0.70, m
+    assert m["precision"] >= 0.68, m
+    assert m["precision_xj"] >= 0.71, m
     assert m["loc_err_px"]["mean"] <= 0.12, m
     assert m["loc_err_px"]["p99"] <= 0.6, m
 
@@ -242,10 +244,11 @@ def test_shipped_verifier_on_heldout_studio_scene(heldout_capture):
     # Measured (session 10; seed 4242, 766 visible corners): recall 0.9974 -> 0.9974, precision 0.6779 -> 0.8894
     # (session 7's models: 0.9830 -> 0.9830, 0.7500 -> 0.8606). Bounds a little looser: another torch build may move
     # single detections (one corner is 0.13 % of recall here). Session 17 (trilinear studio renders): 0.9974 ->
-    # 0.9974, 0.6977 -> 0.9063; the bound rose from 0.86 to 0.88.
+    # 0.9974, 0.6977 -> 0.9063; the bound rose from 0.86 to 0.88. Session 18 (the seam junctions in ignore_xy,
+    # docs/studio.md "Ignore junctions"): 0.9974 -> 0.9974, 0.7100 -> 0.9205 (66 false positives); the bound is 0.90.
     assert on["recall"] >= off["recall"] - 0.003, (off, on)
     assert on["precision"] >= off["precision"] + 0.15, (off, on)
-    assert on["precision"] >= 0.88, on
+    assert on["precision"] >= 0.90, on
     assert on["loc_err_px"]["p99"] <= off["loc_err_px"]["p99"] + 0.05, (off, on)
 
 

@@ -180,6 +180,34 @@ def test_suit_presets_match_the_paper(size, corners, codes):
     assert cw >= 0.99 * len(d.codes)
 
 
+def test_ignore_junctions_reach_the_seams(monkeypatch):
+    """Every printed grid point on a panel that is not a suit corner is an ignore junction, also those next to a seam
+    (until session 18 only those 3 mm inside the outline were: CornerdetNet found the rest and the scorer counted
+    them as false positives). The margin changes the ignore list only."""
+    d = suitgen.design_suit("small", seed=1)
+    monkeypatch.setattr(suitgen, "PRINTED_XJ_MARGIN_MM", 3.0)
+    old = suitgen.design_suit("small", seed=1)
+    assert d.corners == old.corners and d.codes == old.codes and d.squares == old.squares
+    key = {(q["panel"], q["face"], tuple(q["bary"])) for q in old.ignore}
+    assert key <= {(q["panel"], q["face"], tuple(q["bary"])) for q in d.ignore}
+    assert len(d.ignore) > 1.05 * len(old.ignore), (len(d.ignore), len(old.ignore))
+    # the new ones lie within 3 mm of an outline: on the flattened panel, near a boundary edge
+    panels = {p.name: p for p in d.panels}
+    locs = {name: suitgen.PanelLocator(pan) for name, pan in panels.items()}
+    near = 0
+    for q in d.ignore:
+        if (q["panel"], q["face"], tuple(q["bary"])) in key:
+            continue
+        pan = panels[q["panel"]]
+        lf = int(np.nonzero(pan.faces == q["face"])[0][0])
+        xy = np.asarray(q["bary"]) @ pan.flat[pan.local_faces[lf]]
+        near += not locs[q["panel"]].sample(locs[q["panel"]].mask_eroded(3.0), xy[None])[0]
+    assert near == len(d.ignore) - len(old.ignore)
+    # no ignore junction is a suit corner
+    cxy = {(c["panel"], c["face"], tuple(c["bary"])) for c in d.corners}
+    assert not cxy & {(q["panel"], q["face"], tuple(q["bary"])) for q in d.ignore}
+
+
 def test_truth_contains_the_deformation_consistently(tiny):
     faces = np.load(tiny / "truth" / "mesh" / "faces.npy")
     verts = np.load(tiny / "truth" / "mesh" / "000001.npy").astype(np.float64)

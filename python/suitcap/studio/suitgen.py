@@ -70,7 +70,11 @@ PANEL_GROUPS = {
 }
 UNCOVERED = "skin"  # faces without suit: head, neck, hands, mouth
 SEAM_ALLOWANCE_MM = 2.0  # a full cell keeps this distance from the panel edge
-PRINTED_XJ_MARGIN_MM = 3.0  # a printed grid point this far inside a panel is an X-junction (listed as ignore)
+# a printed grid point at least this far inside a panel's outline is an X-junction (listed as ignore). 0: every
+# printed grid point on the panel. Junctions cut by a seam still read as X-junctions at the studio's square sizes
+# and CornerdetNet finds them; with the session-1..17 margin of 3 mm the truth left them out, and the scorer counted
+# them as false positives (docs/studio.md "Ignore junctions").
+PRINTED_XJ_MARGIN_MM = 0.0
 RASTER_PX_PER_MM = 1.0  # panel masks / face-id images for point location
 
 
@@ -407,7 +411,8 @@ def design_suit(
         # the cut pattern still forms X-junctions that are not suit corners; the truth lists them as ignore)
         gxs, gys = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
         gpts = panel.origin + s * np.stack([gxs.ravel(), gys.ravel()], 1)
-        inner = loc.sample(loc.mask_eroded(PRINTED_XJ_MARGIN_MM), gpts)
+        on = loc.inside if PRINTED_XJ_MARGIN_MM <= 0 else loc.mask_eroded(PRINTED_XJ_MARGIN_MM)
+        inner = loc.sample(on, gpts)
         printed = {(int(a), int(b)) for a, b in zip(gxs.ravel()[inner], gys.ravel()[inner], strict=True)}
         per_panel.append(dict(loc=loc, cells_full=cells_full, xj=xj, printed=printed | xj))
     num_codable = len(codable_all)
