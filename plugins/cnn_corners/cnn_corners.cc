@@ -14,6 +14,7 @@
 //      those with a positive logit averaged, then clustering once more;
 //   5. corners closer than border_px to the image border are dropped;
 //   6. optional verifier (verify_threshold > 0): CornerVerifyNet reads a 32x32
+//      (or, with its context branch, 64x64: the file's signature says which)
 //      patch around each corner scored below verify_below
 //      (suitcap.cnn.verifier) and the corner stays iff sigmoid(logit) >=
 //      verify_threshold.
@@ -47,7 +48,12 @@ constexpr float kSkippedLogit = -30.0f;
 
 using cnn_plugin::LoadPinned;
 
-constexpr int kPatch = 32;  // CornerVerifyNet input (suitcap.cnn.verifier.PATCH)
+// CornerVerifyNet inputs (suitcap.cnn.verifier.PATCHES): 32x32, or 64x64 with
+// the context branch.
+constexpr int kPatch = 32, kContextPatch = 64;
+// The refinement re-crops may start this far outside the padded image (as
+// suitcap.cnn.cornerdet.refine), whatever the buffer's padding.
+constexpr int kRefineExtra = 16;
 
 // The shipped models: <this library's directory>/../models/<name>.
 std::filesystem::path DefaultModel(const char* name) {
@@ -166,11 +172,17 @@ class CnnCornerDetector : public CornerDetector {
       const std::string vwhere = "verifier_model '" + vp.string() + "'";
       nlohmann::json vmeta;
       verifier_ = LoadPinned(vp, o_.verifier_sha256, vwhere, &vmeta, o_.optimize);
+      const int patch = vmeta.value("patch", 0);
       if (vmeta.value("format", "") != "suitcap.cornerverify" || vmeta.value("version", 0) != 1 ||
-          vmeta.value("patch", 0) != kPatch) {
-        throw Error(vwhere + ": signature " + vmeta.dump() + ", expected suitcap.cornerverify v1, patch 32");
+          (patch != kPatch && patch != kContextPatch)) {
+        throw Error(vwhere + ": signature " + vmeta.dump() +
+                    ", expected suitcap.cornerverify v1, patch 32 or 64");
       }
-      const torch::Tensor out = verifier_->forward({torch::zeros({2, 1, kPatch, kPatch})}).toTensor();
+      patch_ = patch;
+      // The buffer's padding beyond the margin: a whole number of cells that
+      // holds every patch whole (the centre is clamped to 2 px outside).
+      extra_ = std::max(kRefineExtra, (patch_ / 2 + 2 - kMargin + kCell - 1) / kCell * kCell);
+      const torch::Tensor out = verifier_->forward({torch::zeros({2, 1, patch_, patch_})}).toTensor();
       if (out.sizes() != torch::IntArrayRef({2})) throw Error(vwhere + ": output must be logits [N]");
     }
   }
@@ -187,7 +199,7 @@ class CnnCornerDetector : public CornerDetector {
     // cost ~25 ms of page faults).
     const int t = o_.tile_cells;
     const int th = (ch + t - 1) / t, tw = (cw + t - 1) / t;
-    constexpr int extra = 16;
+    const int extra = extra_;
     const int pad_b = std::max(kMargin + ch * kCell - h, th * t * kCell + 12 - kMargin - h) + extra;
     const int pad_r = std::max(kMargin + cw * kCell - w, tw * t * kCell + 12 - kMargin - w) + extra;
     cv::copyMakeBorder(image, big_in_, kMargin + extra, pad_b, kMargin + extra, pad_r, cv::BORDER_REPLICATE);
@@ -231,8 +243,7 @@ class CnnCornerDetector : public CornerDetector {
       // The whole buffer through the network, no copy of the padded window: it
       // starts extra = 2 cells before it, so padded cell (i, j) is cell
       // (i + 2, j + 2) here (the same 20x20 window).
-      static_assert(extra % kCell == 0);
-      constexpr int e = extra / kCell;
+      const int e = extra / kCell;  // extra_ is a whole number of cells
       auto [lg, of] = Run(all);
       logits.slice(0, 0, ch).slice(1, 0, cw).copy_(lg[0][0].slice(0, e, e + ch).slice(1, e, e + cw));
       offsets.slice(1, 0, ch).slice(2, 0, cw).copy_(of[0].slice(1, e, e + ch).slice(2, e, e + cw));
@@ -335,8 +346,8 @@ class CnnCornerDetector : public CornerDetector {
     for (const D& d : *dets) {
       const int rx = static_cast<int>(std::nearbyint(d.x)), ry = static_cast<int>(std::nearbyint(d.y));
       for (const auto& [a, b] : kShift) {
-        const int x0 = std::clamp(rx - kMargin - a, -kMargin - extra, w + extra - kWindow);
-        const int y0 = std::clamp(ry - kMargin - b, -kMargin - extra, h + extra - kWindow);
+        const int x0 = std::clamp(rx - kMargin - a, -kMargin - kRefineExtra, w + kRefineExtra - kWindow);
+        const int y0 = std::clamp(ry - kMargin - b, -kMargin - kRefineExtra, h + kRefineExtra - kWindow);
         const int64_t py = y0 + kMargin + extra, px = x0 + kMargin + extra;
         CopyCrop(all, py, px, kWindow, dst);
         dst += kWindow * kWindow;
@@ -363,10 +374,10 @@ class CnnCornerDetector : public CornerDetector {
     }
   }
 
-  // CornerVerifyNet on the 32x32 patch around each corner, as
+  // CornerVerifyNet on the patch_ x patch_ patch around each corner, as
   // suitcap.cnn.verifier.patches: centred on (floor(x + 0.5), floor(y + 0.5)),
   // the centre clamped to [-2, size + 1], edge-replicated (`all` is the image
-  // padded by margin + extra >= 18 px on every side).
+  // padded by margin + extra >= patch_ / 2 + 2 px on every side).
   std::vector<Corner> Verify(const torch::Tensor& all, int extra, int h, int w,
                              const std::vector<Corner>& in) {
     const int pad = kMargin + extra;
@@ -374,14 +385,15 @@ class CnnCornerDetector : public CornerDetector {
     for (size_t k = 0; k < in.size(); ++k)
       if (in[k].score < o_.verify_below) which.push_back(k);
     if (which.empty()) return in;
-    torch::Tensor batch = torch::empty({static_cast<int64_t>(which.size()), 1, kPatch, kPatch});
+    const int P = patch_;
+    torch::Tensor batch = torch::empty({static_cast<int64_t>(which.size()), 1, P, P});
     float* dst = batch.data_ptr<float>();
     for (size_t k : which) {
       const Corner& c = in[k];
       const int cx = std::clamp(static_cast<int>(std::floor(c.x + 0.5)), -2, w + 1) + pad;
       const int cy = std::clamp(static_cast<int>(std::floor(c.y + 0.5)), -2, h + 1) + pad;
-      CopyCrop(all, cy - kPatch / 2, cx - kPatch / 2, kPatch, dst);
-      dst += kPatch * kPatch;
+      CopyCrop(all, cy - P / 2, cx - P / 2, P, dst);
+      dst += P * P;
     }
     const torch::Tensor logits = verifier_->forward({batch}).toTensor().contiguous();
     auto L = logits.accessor<float, 1>();
@@ -398,7 +410,9 @@ class CnnCornerDetector : public CornerDetector {
   std::filesystem::path path_;
   torch::jit::Module module_;
   std::optional<torch::jit::Module> verifier_;
-  cv::Mat big_in_, big_;  // the padded frame (input type, float), reused between calls
+  int patch_ = kPatch;        // the verifier's input size (its signature's "patch")
+  int extra_ = kRefineExtra;  // the frame buffer's padding beyond kMargin
+  cv::Mat big_in_, big_;      // the padded frame (input type, float), reused between calls
 };
 
 }  // namespace

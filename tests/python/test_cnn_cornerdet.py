@@ -209,6 +209,42 @@ def test_cpp_plugin_matches_python(heldout_capture, verify, optimize):
         np.testing.assert_allclose(cpp[:, 2], py[:, 2], atol=1e-4)
 
 
+@pytest.mark.parametrize("context", [False, True])
+def test_cpp_plugin_runs_either_verifier_size_as_python(heldout_capture, tmp_path, context):
+    """A 32×32 and a 64×64 (context) verifier, exported here with random weights: the plugin pads the frame for the
+    patch its signature names and keeps the same corners as cornerdet.detect (threshold: the median logit)."""
+    import cv2
+    import suitcap
+    from suitcap.cnn import verifier as vf
+
+    torch.manual_seed(5)
+    net = vf.CornerVerifyNet((8, 12, 16), 16, context=(8, 8, 8) if context else None).eval()
+    path = tmp_path / "v.pt"
+    sha = vf.export(net, path)
+    ver = vf.load(path, sha)
+    model = cd.load(SHIPPED)
+    img8 = cv2.imread(str(heldout_capture / "images" / "cam00" / "000000.png"), 0)
+    raw = cd.detect(model, img8, cd.DetectOptions())
+    lg = vf.logits(ver, img8, raw[:, :2])
+    thr = float(1 / (1 + np.exp(-np.median(lg))))
+    py = cd.detect(model, img8, cd.DetectOptions(verify_threshold=thr, verify_below=1.0), ver)
+    assert len(raw) // 3 < len(py) < len(raw)
+    core, dirs = _core_and_cnn_plugin_dirs()
+    meta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "model.json")))
+    over = [
+        f"corner_detector.model={os.path.abspath(SHIPPED)}",
+        f"corner_detector.sha256={meta['sha256']}",
+        f"corner_detector.verify_threshold={thr!r}",
+        f"corner_detector.verifier_model={path}",
+        f"corner_detector.verifier_sha256={sha}",
+        "corner_detector.verify_below=1.0",
+    ]
+    pipe = core.Pipeline(os.path.join(ROOT, "configs", "cnn.yaml"), over, dirs[:1] + list(suitcap.plugin_dirs()))
+    cpp = np.array(pipe.detect_corners(img8), np.float64).reshape(-1, 3)
+    assert len(cpp) == len(py)
+    np.testing.assert_allclose(cpp, py, atol=1e-4)
+
+
 def test_cpp_plugin_verifier_errors(tmp_path):
     """Bad verifier options and files: errors naming the option and the file."""
     import suitcap

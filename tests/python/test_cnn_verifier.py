@@ -62,6 +62,42 @@ def test_export_round_trip_and_bad_files(tmp_path):
         vf.load(other)
 
 
+def test_context_verifier_reads_64_px_patches(tmp_path):
+    """With the context branch the input is the 64×64 patch: the signature says so, load and logits follow it, and
+    the centre branch reads the same 32×32 pixels as the plain verifier."""
+    torch.manual_seed(3)
+    m = vf.CornerVerifyNet((8, 12, 16), 24, context=(8, 8, 8)).eval()
+    assert m.patch == 64
+    sha = vf.export(m, tmp_path / "c.pt", {"threshold": 0.3})
+    v = vf.load(tmp_path / "c.pt", sha256=sha)
+    assert v.meta["patch"] == 64 and v.meta["context_channels"] == [8, 8, 8] and "[N, 1, 64, 64]" in v.meta["input"]
+    img = np.random.default_rng(3).random((80, 90)).astype(np.float32)
+    xy = np.array([[40.3, 30.7], [2.0, 77.0]])
+    with torch.no_grad():
+        ref = m(torch.from_numpy(vf.patches(img, xy, 64)[:, None])).numpy()
+    np.testing.assert_allclose(vf.logits(v, img, xy), ref, atol=1e-5)
+    np.testing.assert_allclose(vf.logits(m, img, xy), ref, atol=1e-5)  # the module itself: its own patch size
+    # the centre of the 64² patch is the 32² patch
+    np.testing.assert_array_equal(vf.patches(img, xy, 64)[:, 16:48, 16:48], vf.patches(img, xy, 32))
+    # a context-free copy of the centre branch and head sees only the centre: changing the margin changes the
+    # context verifier's output, not its centre features
+    x = torch.from_numpy(vf.patches(img, xy, 64)[:, None])
+    y = x.clone()
+    y[:, :, :8] = 1.0
+    with torch.no_grad():
+        f = m.features(m._normalised(x[:, :, 16:48, 16:48]))
+        torch.testing.assert_close(f, m.features(m._normalised(y[:, :, 16:48, 16:48])))
+        assert not torch.allclose(m(x), m(y))
+    with pytest.raises(cd.ModelError, match="patch 32 or 64"):
+        bad = tmp_path / "bad.pt"
+        torch.jit.save(
+            torch.jit.script(vf.CornerVerifyNet().eval()),
+            str(bad),
+            _extra_files={"suitcap.json": json.dumps(dict(vf.signature(), patch=48))},
+        )
+        vf.load(bad)
+
+
 def test_keep_compares_logits_as_the_plugin():
     torch.manual_seed(1)
     v = vf.CornerVerifyNet().eval()
@@ -73,9 +109,9 @@ def test_keep_compares_logits_as_the_plugin():
     assert vf.keep(v, img, np.zeros((0, 2)), 0.5).shape == (0,)
 
 
-def _junction(rng, kind: str) -> np.ndarray:
-    """A 36×36 patch: an X-junction (positive) or an edge / a stroke (negative), random angle and contrast."""
-    yy, xx = np.mgrid[0:36, 0:36] - 17.5 + rng.normal(0, 0.5, 2)[:, None, None]
+def _junction(rng, kind: str, size: int = 36) -> np.ndarray:
+    """A size² patch: an X-junction (positive) or an edge / a stroke (negative), random angle and contrast."""
+    yy, xx = np.mgrid[0:size, 0:size] - (size / 2 - 0.5) + rng.normal(0, 0.5, 2)[:, None, None]
     a = rng.uniform(0, np.pi)
     u = np.cos(a) * xx + np.sin(a) * yy
     v = -np.sin(a) * xx + np.cos(a) * yy
@@ -90,11 +126,11 @@ def _junction(rng, kind: str) -> np.ndarray:
     return np.clip(img * 255, 0, 255).astype(np.uint8)
 
 
-def _tiny_samples(tmp_path):
+def _tiny_samples(tmp_path, size: int = 36):
     rng = np.random.default_rng(2)
     for split, n in (("train", 300), ("val", 100), ("test", 100)):
         kinds = rng.choice(["x", "edge", "stroke"], n, p=[0.5, 0.25, 0.25])
-        pix = np.stack([_junction(rng, k) for k in kinds])
+        pix = np.stack([_junction(rng, k, size) for k in kinds])
         np.savez(
             tmp_path / f"verify-{split}.npz",
             pixels=pix,
@@ -103,9 +139,9 @@ def _tiny_samples(tmp_path):
         )
 
 
-def _train_tiny(tmp_path, steps, **kw):
-    """Tiny samples written to tmp_path, then vf.train on them (1 thread, batch 32); its info."""
-    _tiny_samples(tmp_path)
+def _train_tiny(tmp_path, steps, size: int = 36, **kw):
+    """Tiny samples (size²) written to tmp_path, then vf.train on them (1 thread, batch 32); its info."""
+    _tiny_samples(tmp_path, size)
     return vf.train(tmp_path, tmp_path / "out", tmp_path / "work", steps, 0, 32, 3e-3, 1, progress=False, **kw)
 
 
@@ -118,6 +154,20 @@ def test_training_lowers_the_loss_on_tiny_data(tmp_path):
     v = vf.load(tmp_path / "out" / "cornerverify.pt", sha256=info["sha256"])
     assert abs(v.meta["threshold"] - info["threshold"]) < 1e-12
     assert json.loads((tmp_path / "out" / "cornerverify.json").read_text())["sha256"] == info["sha256"]
+
+
+def test_training_the_context_verifier_on_tiny_data(tmp_path):
+    """--context trains the 64×64 verifier on (64 + 4)² samples; 36² samples are too small for it."""
+    info = _train_tiny(tmp_path, 80, size=68, context=(8, 8, 8))
+    assert info["loss_last"] < 0.6 * info["loss_first"], info
+    assert info["signature"]["patch"] == 64 and info["context_channels"] == [8, 8, 8]
+    assert info["metrics"]["test"]["negatives_removed"] > 0.7, info["metrics"]
+    v = vf.load(tmp_path / "out" / "cornerverify.pt", sha256=info["sha256"])
+    assert v.meta["patch"] == 64
+    assert "context branch" in (tmp_path / "out" / "MODEL_CARD-cornerverify.md").read_text()
+    _tiny_samples(tmp_path, 36)
+    with pytest.raises(ValueError, match="too small"):
+        vf.train(tmp_path, tmp_path / "o2", tmp_path / "w2", 1, 0, 8, 1e-3, 1, progress=False, context=(8, 8, 8))
 
 
 def test_training_takes_the_widths_and_the_keep_rule(tmp_path):

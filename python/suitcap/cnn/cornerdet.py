@@ -34,8 +34,8 @@ Post-processing (``detect``), mirrored by the C++ plugin ``cnn`` (plugins/cnn_co
 5. corners closer than ``border_px`` to the image border are dropped (the window there is
    mostly replicated padding, and the truth calls such corners hidden);
 6. optional verifier (``verify_threshold`` > 0, ``detect(..., verifier=)``): CornerVerifyNet
-   (``suitcap.cnn.verifier``) reads a 32×32 patch around each corner scored below ``verify_below``
-   and keeps it iff sigmoid(logit) ≥ ``verify_threshold``.
+   (``suitcap.cnn.verifier``) reads a 32×32 patch (64×64 with its context branch) around each corner
+   scored below ``verify_below`` and keeps it iff sigmoid(logit) ≥ ``verify_threshold``.
 """
 
 from __future__ import annotations

@@ -17,6 +17,11 @@ first version with three full-resolution 3×3 conv + max-pool blocks, 1.2 M mult
 of 47.9 % of the test negatives but ran 7× slower: small-channel 3×3 convolutions at full resolution reach a few
 GFLOP/s on a CPU.)
 
+The context branch (``train --context K1 K2 K3``, patches from ``collect --patch 64``): the input becomes the 64×64
+patch (rows cy − 32 … cy + 31); the layers above read its centre 32², the same three layers (widths K1, K2, K3) read
+the whole patch averaged to 32² (half resolution), and the FC layer reads both (16·(c3 + K3) inputs). The signature's
+``patch`` (32 or 64) tells the plugin and :func:`load` which input a file takes (docs/cnn.md "Session 18").
+
 Training data (``collect``): the shipped CornerdetNet run on the ``suitcap.cnn.data`` captures; a detection is
 positive when the scorer matches it to a visible corner (τ = 1.5 px) or it lies on an X-junction the truth lists
 in ``ignore_xy`` (real junctions the quad stage rejects, as CornerdetNet's own labels), ignored near an
@@ -47,8 +52,9 @@ from torch import nn
 from .cornerdet import DetectOptions, LoadedModel, ModelError, export_pinned, load_pinned, sha256_file
 
 PATCH = 32
-HALF = PATCH // 2
-STORE = PATCH + 4  # stored samples: ±2 px of room for the position jitter
+CONTEXT_PATCH = 64  # the input of a verifier with the context branch (``train --context``)
+PATCHES = (PATCH, CONTEXT_PATCH)
+JITTER_ROOM = 2  # stored samples have ±2 px of room for the position jitter: (patch + 4)²
 FORMAT, VERSION = "suitcap.cornerverify", 1
 # the threshold keeps this fraction of the validation positives (train --keep; the shipped verifier: 0.995, chosen
 # on val, where the positives it loses are nearly all ignore_xy junctions rather than visible corners: docs/cnn.md)
@@ -56,12 +62,15 @@ KEEP_POSITIVES = 0.999
 
 
 class CornerVerifyNet(nn.Module):
-    """See the module docstring."""
+    """See the module docstring. ``context`` (three widths) adds the context branch and makes the input 64×64."""
 
-    def __init__(self, channels=(16, 32, 48), hidden=48):
+    def __init__(self, channels=(16, 32, 48), hidden=48, context=None):
         super().__init__()
         c1, c2, c3 = channels
         self.channels, self.hidden = tuple(channels), hidden
+        self.context_channels = tuple(context) if context else ()
+        self.use_context = bool(context)
+        self.patch = CONTEXT_PATCH if context else PATCH
 
         def conv(a, b, k, stride, pad):
             return [nn.Conv2d(a, b, k, stride=stride, padding=pad, bias=False), nn.BatchNorm2d(b), nn.ReLU()]
@@ -69,12 +78,28 @@ class CornerVerifyNet(nn.Module):
         # 32² -(4×4 / 4)-> 8² -(3×3)-> 8² -(3×3 / 2)-> 4², as CornerdetNet's first layer: the full-resolution work
         # in one cheap pass (small-channel 3×3 convolutions at full resolution run at a few GFLOP/s on a CPU)
         self.features = nn.Sequential(*conv(1, c1, 4, 4, 0), *conv(c1, c2, 3, 1, 1), *conv(c2, c3, 3, 2, 1))
-        self.head = nn.Sequential(nn.Flatten(), nn.Linear(c3 * 16, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        n = c3 * 16
+        if context:
+            k1, k2, k3 = context  # the same layers on the 64×64 patch averaged to 32×32 (half resolution)
+            self.context = nn.Sequential(*conv(1, k1, 4, 4, 0), *conv(k1, k2, 3, 1, 1), *conv(k2, k3, 3, 2, 1))
+            n += k3 * 16
+        else:
+            self.context = nn.Sequential()
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(n, hidden), nn.ReLU(), nn.Linear(hidden, 1))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    @staticmethod
+    def _normalised(x: torch.Tensor) -> torch.Tensor:
         m = x.mean(dim=(2, 3), keepdim=True)
         s = x.std(dim=(2, 3), keepdim=True)
-        return self.head(self.features((x - m) / (s + 0.02)))[:, 0]
+        return (x - m) / (s + 0.02)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.use_context:
+            # the centre 32² of the 64² patch: rows and columns 16 … 47 (TorchScript wants the numbers)
+            f = self.features(self._normalised(x[:, :, 16:48, 16:48])).flatten(1)
+            g = self.context(self._normalised(nn.functional.avg_pool2d(x, 2))).flatten(1)
+            return self.head(torch.cat([f, g], 1))[:, 0]
+        return self.head(self.features(self._normalised(x)))[:, 0]
 
 
 def patches(image: np.ndarray, xy: np.ndarray, size: int = PATCH) -> np.ndarray:
@@ -98,7 +123,13 @@ def logits(model, image: np.ndarray, xy: np.ndarray) -> np.ndarray:
     if len(xy) == 0:
         return np.zeros(0, np.float32)
     with torch.no_grad():
-        return model(torch.from_numpy(patches(image, xy)[:, None])).numpy()
+        return model(torch.from_numpy(patches(image, xy, patch_of(model))[:, None])).numpy()
+
+
+def patch_of(model) -> int:
+    """The input size of a verifier: a loaded file's signature ``patch``, or a CornerVerifyNet's."""
+    meta = getattr(model, "meta", None)
+    return int(meta["patch"]) if meta is not None else int(model.patch)
 
 
 def keep(model, image: np.ndarray, xy: np.ndarray, threshold: float) -> np.ndarray:
@@ -109,29 +140,32 @@ def keep(model, image: np.ndarray, xy: np.ndarray, threshold: float) -> np.ndarr
 # ----------------------------------------------------------------------------- files
 
 
-def signature() -> dict:
+def signature(patch: int = PATCH) -> dict:
     return {
         "format": FORMAT,
         "version": VERSION,
-        "patch": PATCH,
-        "input": "x float32 [N, 1, 32, 32] grey in [0, 1], centred on (floor(x + 0.5), floor(y + 0.5))",
+        "patch": patch,
+        "input": f"x float32 [N, 1, {patch}, {patch}] grey in [0, 1], centred on (floor(x + 0.5), floor(y + 0.5))",
         "outputs": ["logits float32 [N]"],
     }
 
 
 def export(model: CornerVerifyNet, path, extra: dict | None = None) -> str:
     """Script, freeze and save the verifier with its signature; returns the SHA-256."""
-    return export_pinned(model, path, dict(signature(), channels=list(model.channels), **(extra or {})))
+    meta = dict(signature(model.patch), channels=list(model.channels), **(extra or {}))
+    if model.use_context:
+        meta["context_channels"] = list(model.context_channels)
+    return export_pinned(model, path, meta)
 
 
 def load(path, sha256: str | None = None) -> LoadedModel:
     """Load a TorchScript CornerVerifyNet, checking the pinned SHA-256 and the signature; raises ModelError."""
     path = Path(path)
     m, meta = load_pinned(path, sha256, "verifier")
-    if meta.get("format") != FORMAT or meta.get("version") != VERSION or meta.get("patch") != PATCH:
-        raise ModelError(f"{path}: signature {meta}, expected {FORMAT} v{VERSION}, patch {PATCH}")
+    if meta.get("format") != FORMAT or meta.get("version") != VERSION or meta.get("patch") not in PATCHES:
+        raise ModelError(f"{path}: signature {meta}, expected {FORMAT} v{VERSION}, patch 32 or 64")
     with torch.no_grad():
-        out = m(torch.zeros(2, 1, PATCH, PATCH))
+        out = m(torch.zeros(2, 1, meta["patch"], meta["patch"]))
     if not (isinstance(out, torch.Tensor) and tuple(out.shape) == (2,)):
         raise ModelError(f"{path}: output must be logits [N]")
     return LoadedModel(m, meta, sha256_file(path))
@@ -157,9 +191,15 @@ def detection_labels(truth: dict, xy: np.ndarray, where: str = "<truth image>") 
     return y
 
 
-def collect(data: Path, out: Path, detector_path: Path, progress=True, threshold: float | None = None) -> dict:
+def collect(
+    data: Path, out: Path, detector_path: Path, progress=True, threshold: float | None = None, patch: int = PATCH
+) -> dict:
     """Labelled patches of the shipped detector's detections on every capture of a data folder, one npz per split
-    (CornerdetNet at ``threshold``, default ``DetectOptions.threshold``: use the one the config runs)."""
+    (CornerdetNet at ``threshold``, default ``DetectOptions.threshold``: use the one the config runs). The patches
+    are (patch + 4)² (``patch`` 64 serves the context verifier and, centre-cropped, the 32×32 one)."""
+    if patch not in PATCHES:
+        raise ValueError(f"patch: 32 or 64, got {patch}")
+    store = patch + 2 * JITTER_ROOM
     from . import cornerdet as cd
     from . import data as dd
 
@@ -179,7 +219,7 @@ def collect(data: Path, out: Path, detector_path: Path, progress=True, threshold
                 det = cd.detect(det_model, s.image, opt)
                 y = detection_labels(s.truth, det[:, :2], str(cap))
                 keep = y >= 0
-                pix.append(np.clip(patches(s.image, det[keep, :2], STORE) * 255 + 0.5, 0, 255).astype(np.uint8))
+                pix.append(np.clip(patches(s.image, det[keep, :2], store) * 255 + 0.5, 0, 255).astype(np.uint8))
                 lab.append(y[keep])
                 src += [cap.name] * int(keep.sum())
             if progress:
@@ -207,14 +247,16 @@ def _load_split(samples: Path, split: str):
     return z["pixels"], z["label"].astype(np.float32)
 
 
-def batch(rng, pix: np.ndarray, idx: np.ndarray, augment: bool) -> torch.Tensor:
-    """Patches (N, 1, 32, 32); augmented: ±1 px shift, the 8 rotations / flips (an X-junction has no upright),
-    gamma, contrast, brightness, blur, noise."""
-    off = (STORE - PATCH) // 2
-    x = np.empty((len(idx), 1, PATCH, PATCH), np.float32)
+def batch(rng, pix: np.ndarray, idx: np.ndarray, augment: bool, patch: int = PATCH) -> torch.Tensor:
+    """Patches (N, 1, patch, patch), the centres of the stored ones; augmented: ±1 px shift, the 8 rotations / flips
+    (an X-junction has no upright), gamma, contrast, brightness, blur, noise."""
+    off = (pix.shape[1] - patch) // 2
+    if off < JITTER_ROOM:
+        raise ValueError(f"stored patches are {pix.shape[1]}², too small for a {patch}² verifier (collect --patch)")
+    x = np.empty((len(idx), 1, patch, patch), np.float32)
     for n, i in enumerate(idx):
         dx, dy = rng.integers(-1, 2, 2) if augment else (0, 0)
-        p = pix[i, off + dy : off + dy + PATCH, off + dx : off + dx + PATCH].astype(np.float32) / 255.0
+        p = pix[i, off + dy : off + dy + patch, off + dx : off + dx + patch].astype(np.float32) / 255.0
         if augment:
             p = np.rot90(p, int(rng.integers(4)))
             if rng.random() < 0.5:
@@ -235,7 +277,8 @@ def scores(model, pix: np.ndarray) -> np.ndarray:
     s = []
     with torch.no_grad():
         for a in range(0, len(pix), 2048):
-            s.append(torch.sigmoid(model(batch(None, pix, np.arange(a, min(a + 2048, len(pix))), False))).numpy())
+            idx = np.arange(a, min(a + 2048, len(pix)))
+            s.append(torch.sigmoid(model(batch(None, pix, idx, False, model.patch))).numpy())
     return np.concatenate(s) if s else np.zeros(0, np.float32)
 
 
@@ -269,6 +312,7 @@ def train(
     channels=(16, 32, 48),
     hidden: int = 48,
     keep: float = KEEP_POSITIVES,
+    context=None,
 ) -> dict:
     if not 0.5 <= keep < 1.0:
         raise ValueError(f"keep: a fraction of the validation positives in [0.5, 1), got {keep}")
@@ -277,7 +321,7 @@ def train(
     rng = np.random.default_rng(seed)
     tr_p, tr_y = _load_split(samples, "train")
     va_p, va_y = _load_split(samples, "val")
-    model = CornerVerifyNet(tuple(channels), hidden)
+    model = CornerVerifyNet(tuple(channels), hidden, tuple(context) if context else None)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
     bce = nn.BCEWithLogitsLoss()
@@ -287,7 +331,7 @@ def train(
     for step in range(steps):
         model.train()
         idx = rng.integers(0, len(tr_y), batch_size)
-        loss = bce(model(batch(rng, tr_p, idx, True)), torch.from_numpy(tr_y[idx]))
+        loss = bce(model(batch(rng, tr_p, idx, True, model.patch)), torch.from_numpy(tr_y[idx]))
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -320,8 +364,9 @@ def train(
         "sha256": sha,
         "parameters": int(sum(p.numel() for p in model.parameters())),
         "channels": list(model.channels),
+        "context_channels": list(model.context_channels),
         "hidden": model.hidden,
-        "signature": signature(),
+        "signature": signature(model.patch),
         "threshold": threshold,
         "threshold_rule": f"keeps {keep:.1%} of the validation positives",
         "steps": steps,
@@ -350,13 +395,16 @@ def model_card(info: dict) -> str:
         f"| {k} | {m['positives']} | {m['negatives']} | {m['positives_kept']:.4f} | {m['negatives_removed']:.3f} |"
         for k, m in info["metrics"].items()
     )
+    p = info.get("signature", {}).get("patch", PATCH)
+    cc = info.get("context_channels") or []
+    ctx = f"; context branch (the {p}² patch at half resolution) {cc}" if cc else ""
     return f"""# CornerVerifyNet (suitcap `cnn` corner detector, `verify_threshold`)
 
-Signature: `float32 [N, 1, 32, 32]` grey patches in [0, 1] centred on (floor(x + 0.5), floor(y + 0.5)) of each
+Signature: `float32 [N, 1, {p}, {p}]` grey patches in [0, 1] centred on (floor(x + 0.5), floor(y + 0.5)) of each
 CornerdetNet detection -> `float32 [N]` logits (suitcap.cnn.verifier; docs/cnn.md "Verifier").
 
 - file `{info["file"]}`, SHA-256 `{info["sha256"]}`, {info["parameters"]} parameters, convolution widths
-  {info.get("channels", [16, 32, 48])}, hidden layer {info.get("hidden", 48)}
+  {info.get("channels", [16, 32, 48])}{ctx}, hidden layer {info.get("hidden", 48)}
 - command: `{info["command"]}`
 - seed {info["seed"]}, {info["steps"]} steps of {info["batch"]}, AdamW one-cycle lr {info["lr"]}, {info["threads"]} CPU
   thread(s), {info["seconds"]:.0f} s; loss {info["loss_first"]:.4f} -> {info["loss_last"]:.4f}
@@ -462,6 +510,7 @@ def main(argv=None) -> int:
     c.add_argument("--detector", type=Path, default=Path("models/cornerdet/cornerdet.pt"), help="CornerdetNet file")
     c.add_argument("--threshold", type=float, help="CornerdetNet's detection threshold (default: DetectOptions')")
     c.add_argument("--threads", type=int, default=2)
+    c.add_argument("--patch", type=int, default=PATCH, choices=PATCHES, help="patch size (64: the context verifier)")
     t = sub.add_parser("train", help="train, choose the threshold on val, export cornerverify.pt + cornerverify.json")
     t.add_argument("--samples", type=Path, required=True)
     t.add_argument("--out", type=Path, required=True)
@@ -473,6 +522,12 @@ def main(argv=None) -> int:
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--channels", type=int, nargs=3, default=[16, 32, 48], help="the three convolutions' widths")
     t.add_argument("--hidden", type=int, default=48, help="the hidden fully connected layer's width")
+    t.add_argument(
+        "--context",
+        type=int,
+        nargs=3,
+        help="the context branch's three widths: the input becomes the 64×64 patch (collect --patch 64)",
+    )
     t.add_argument(
         "--keep",
         type=float,
@@ -499,7 +554,7 @@ def main(argv=None) -> int:
             print(sweep_table(sweep(a.data, a.detector, a.verifier, a.thresholds, a.keep, a.verify_below)))
         elif a.cmd == "collect":
             torch.set_num_threads(a.threads)
-            print(json.dumps(collect(a.data, a.out, a.detector, threshold=a.threshold)))
+            print(json.dumps(collect(a.data, a.out, a.detector, threshold=a.threshold, patch=a.patch)))
         else:
             info = train(
                 a.samples,
@@ -513,6 +568,7 @@ def main(argv=None) -> int:
                 channels=a.channels,
                 hidden=a.hidden,
                 keep=a.keep,
+                context=a.context,
             )
             print(json.dumps({k: info[k] for k in ("sha256", "threshold", "metrics", "seconds")}))
     except (ModelError, FileNotFoundError, ValueError) as e:
