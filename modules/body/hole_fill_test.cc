@@ -169,9 +169,11 @@ TEST(HoleFill, WindowsOfA400FrameSequenceBlendWithoutAJump) {
   EXPECT_LT(rms, 0.05);
 }
 
-TEST(HoleFill, OneWindowOf1500VerticesIsFast) {
-  // Issue 6's target: one 150-frame window of ~1500 vertices in <= 0.5 s on
-  // 2 cores. The cost grows with the free entries and with how they
+TEST(HoleFill, OneWindowOf1500VerticesFillsItsHoles) {
+  // Issue 6's size: one 150-frame window of ~1500 vertices. Its speed target
+  // (<= 0.5 s on 2 cores) is a benchmark's (python -m suitcap.body.bench);
+  // here the printed times are for a person and the errors are checked. The
+  // cost grows with the free entries and with how they
   // cluster: random 30–70 % hidden, and one half of the mesh hidden in every
   // frame (the back of a body seen from the front only). The direct factor
   // takes seconds on the large cases, PCG (auto's choice for them) a
@@ -209,10 +211,13 @@ TEST(HoleFill, OneWindowOf1500VerticesIsFast) {
             rep.pcg_windows ? "pcg " : "direct",
             rep.pcg_windows ? std::to_string(rep.pcg_max_iterations).c_str() : "", rep.total_seconds,
             rep.assemble_seconds, rep.factor_seconds, rep.solve_seconds, rms, mx);
-        // The default energy and solver: the target, with a 4x margin for a
-        // loaded machine.
-        if (e == SpatialEnergy::kDirichlet && solver == HoleFillSolver::kAuto && !sc.half) {
-          EXPECT_LT(rep.total_seconds, 2.0) << sc.name;
+        // Random holes, measured: hidden rms 0.004-0.026 mm, max 0.15-0.54
+        // mm (the field's amplitude is 3-6 mm; 70 % hidden leaves wider
+        // gaps). Half the mesh hidden in every frame is there for the cost:
+        // nothing observes that half (rms 1.6 mm).
+        if (!sc.half) {
+          EXPECT_LT(rms, 0.1) << sc.name << " " << SpatialEnergyName(e);
+          EXPECT_LT(mx, 1.5) << sc.name << " " << SpatialEnergyName(e);
         }
       }
     }
