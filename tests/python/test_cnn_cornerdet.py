@@ -306,3 +306,17 @@ def test_verifier_sweep_agrees_with_the_scorer(heldout_capture, tmp_path):
     assert 0.0 < on["verify_threshold"] < 1.0
     assert rows[2:] == [dict(r, split="test") for r in rows[:2]]  # the same images give the same rows
     assert "| val | 0.3 | 0.990 |" in vf.sweep_table(rows)
+    # a fixed verifier threshold: the keep row's own gives its counts; a higher one drops more, a lower one fewer
+    t = on["verify_threshold"]
+    fixed = vf.sweep(
+        tmp_path, SHIPPED, VERIFIER, thresholds=(0.3,), keeps=(), progress=False, verify_thresholds=(t, 0.05, 0.6)
+    )
+    assert [(r["split"], r["keep"]) for r in fixed] == [("val", None)] * 4 + [("test", None)] * 4
+    same, low, high = fixed[1:4]
+    assert (same["tp"], same["fn"], same["fp"]) == (on["tp"], on["fn"], on["fp"])
+    assert abs(same["verify_threshold"] - t) < 1e-9 and high["verify_threshold"] == pytest.approx(0.6)
+    assert low["fp"] >= same["fp"] >= high["fp"] and low["tp"] >= same["tp"] >= high["tp"]
+    assert high["fp"] < low["fp"]
+    assert "| val | 0.3 | fixed | 0.6000 |" in vf.sweep_table(fixed)
+    with pytest.raises(ValueError, match="verify_thresholds"):
+        vf.sweep(tmp_path, SHIPPED, VERIFIER, thresholds=(0.3,), keeps=(), progress=False, verify_thresholds=(1.0,))

@@ -429,10 +429,16 @@ def sweep(
     keeps=(0.999, 0.998, 0.995),
     verify_below: float = DetectOptions.verify_below,
     progress=True,
+    verify_thresholds=(),
 ) -> list[dict]:
     """The scorer's corner table (recall, precision, localisation) on the val and test captures of a data folder
     for each CornerdetNet threshold × verifier threshold; a verifier threshold keeps a fraction of the validation
-    detections labelled positive (``detection_labels``) at that CornerdetNet threshold, as ``train --keep`` does."""
+    detections labelled positive (``detection_labels``) at that CornerdetNet threshold, as ``train --keep`` does,
+    or is one of ``verify_thresholds`` (sigmoid values, rows with ``keep`` None). The positives include the
+    ``ignore_xy`` junctions, whose loss costs no recall: fixed thresholds compare verifiers at the same recall."""
+    for t in verify_thresholds:
+        if not 0.0 < t < 1.0:
+            raise ValueError(f"verify_thresholds: sigmoid values in (0, 1), got {t}")
     from suitcap.eval import eval_image
 
     from . import cornerdet as cd
@@ -455,18 +461,19 @@ def sweep(
                 y = np.concatenate([detection_labels(s.truth, d[:, :2]) for s, d in zip(samples, dets, strict=True)])
                 pos = np.concatenate(lgs)[y == 1]
                 vts[thr] = {k: keep_threshold(pos, k) for k in keeps}
-            for keep in (None, *keeps):
+            rules = [(None, None)] + [(k, vts[thr][k]) for k in keeps]
+            rules += [(None, math.log(t / (1 - t))) for t in verify_thresholds]
+            for keep, lt in rules:
                 tot = {"tp": 0, "fn": 0, "fp": 0}
                 errs = []
                 for s, d, lg in zip(samples, dets, lgs, strict=True):
-                    if keep is not None:
-                        d = d[(d[:, 2] >= verify_below) | (lg >= vts[thr][keep])]
+                    if lt is not None:
+                        d = d[(d[:, 2] >= verify_below) | (lg >= lt)]
                     r = eval_image(s.truth, {"corners": d.tolist()})
                     for k in tot:
                         tot[k] += r[k]
                     errs.append(r["_loc_err"])
                 e = np.concatenate(errs) if errs else np.zeros(0)
-                lt = vts[thr][keep] if keep is not None else None
                 rows.append(
                     {
                         "split": split,
@@ -492,7 +499,7 @@ def sweep_table(rows: list[dict]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        keep = "off" if r["keep"] is None else f"{r['keep']:.3f}"
+        keep = f"{r['keep']:.3f}" if r["keep"] is not None else ("off" if r["verify_threshold"] is None else "fixed")
         vt = "" if r["verify_threshold"] is None else f"{r['verify_threshold']:.4f}"
         lines.append(
             f"| {r['split']} | {r['threshold']} | {keep} | {vt} | {r['recall']:.4f} | {r['precision']:.4f} | {r['tp']} "
@@ -541,6 +548,13 @@ def main(argv=None) -> int:
     w.add_argument("--thresholds", type=float, nargs="+", default=[0.1, 0.2, 0.3])
     w.add_argument("--keep", type=float, nargs="+", default=[0.999, 0.998, 0.995])
     w.add_argument(
+        "--verify-thresholds",
+        type=float,
+        nargs="+",
+        default=[],
+        help="fixed verifier thresholds (sigmoid) too: verifiers compared at the same recall",
+    )
+    w.add_argument(
         "--verify-below",
         type=float,
         default=DetectOptions.verify_below,
@@ -551,7 +565,16 @@ def main(argv=None) -> int:
     try:
         if a.cmd == "sweep":
             torch.set_num_threads(a.threads)
-            print(sweep_table(sweep(a.data, a.detector, a.verifier, a.thresholds, a.keep, a.verify_below)))
+            rows = sweep(
+                a.data,
+                a.detector,
+                a.verifier,
+                a.thresholds,
+                a.keep,
+                a.verify_below,
+                verify_thresholds=a.verify_thresholds,
+            )
+            print(sweep_table(rows))
         elif a.cmd == "collect":
             torch.set_num_threads(a.threads)
             print(json.dumps(collect(a.data, a.out, a.detector, threshold=a.threshold, patch=a.patch)))
