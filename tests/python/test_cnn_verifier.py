@@ -79,14 +79,11 @@ def test_context_verifier_reads_64_px_patches(tmp_path):
     np.testing.assert_allclose(vf.logits(m, img, xy), ref, atol=1e-5)  # the module itself: its own patch size
     # the centre of the 64² patch is the 32² patch
     np.testing.assert_array_equal(vf.patches(img, xy, 64)[:, 16:48, 16:48], vf.patches(img, xy, 32))
-    # a context-free copy of the centre branch and head sees only the centre: changing the margin changes the
-    # context verifier's output, not its centre features
+    # the context branch reads the margin outside the centre 32²: changing it changes the output
     x = torch.from_numpy(vf.patches(img, xy, 64)[:, None])
     y = x.clone()
     y[:, :, :8] = 1.0
     with torch.no_grad():
-        f = m.features(m._normalised(x[:, :, 16:48, 16:48]))
-        torch.testing.assert_close(f, m.features(m._normalised(y[:, :, 16:48, 16:48])))
         assert not torch.allclose(m(x), m(y))
     with pytest.raises(cd.ModelError, match="patch 32 or 64"):
         bad = tmp_path / "bad.pt"

@@ -307,6 +307,9 @@ class PanelLocator:
         return (np.asarray(xy) - self.lo) * self.s
 
     def mask_eroded(self, margin_mm: float) -> np.ndarray:
+        """The panel mask shrunk by margin_mm (at least one raster pixel); margin_mm <= 0: the mask itself."""
+        if margin_mm <= 0:
+            return self.inside
         r = max(1, int(round(margin_mm * self.s)))
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         return cv2.erode(self.inside.astype(np.uint8), k).astype(bool)
@@ -411,8 +414,7 @@ def design_suit(
         # the cut pattern still forms X-junctions that are not suit corners; the truth lists them as ignore)
         gxs, gys = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
         gpts = panel.origin + s * np.stack([gxs.ravel(), gys.ravel()], 1)
-        on = loc.inside if PRINTED_XJ_MARGIN_MM <= 0 else loc.mask_eroded(PRINTED_XJ_MARGIN_MM)
-        inner = loc.sample(on, gpts)
+        inner = loc.sample(loc.mask_eroded(PRINTED_XJ_MARGIN_MM), gpts)
         printed = {(int(a), int(b)) for a, b in zip(gxs.ravel()[inner], gys.ravel()[inner], strict=True)}
         per_panel.append(dict(loc=loc, cells_full=cells_full, xj=xj, printed=printed | xj))
     num_codable = len(codable_all)
