@@ -7,15 +7,18 @@ corner_detector:
   # model: "" is the shipped models/cornerdet/cornerdet.pt (installed as lib/suitcap/models/cornerdet.pt);
   # an absolute path or one relative to the working directory selects another file.
   sha256: d74c25ebaddb7ec0fa313d68d57d0a4634410afe33c384200351759e5509d978  # models/cornerdet/model.json
-  threshold: 0.2
+  # Chosen together with verify_threshold (below): low, so that the verifier decides the doubtful cells.
+  threshold: 0.05  # models/cornerdet/cornerverify.json threshold_choice.detector_threshold
   refine: true
   threads: 1
   # CornerVerifyNet, a second look at the corners CornerdetNet scores below verify_below (docs/cnn.md "Verifier"):
-  # the shipped models/cornerdet/cornerverify.pt (lib/suitcap/models/cornerverify.pt) at its threshold, which keeps
-  # 99.5 % of the validation captures' positives. verify_threshold: 0 turns it off.
-  verify_threshold: 0.1861177235841751  # models/cornerdet/cornerverify.json
+  # the shipped models/cornerdet/cornerverify.pt (lib/suitcap/models/cornerverify.pt) on every corner, at the
+  # threshold its JSON records: with CornerdetNet's threshold, the pair of the highest validation precision whose
+  # recall stays within 0.05 % of CornerdetNet's alone at 0.2 (`python -m suitcap.cnn.verifier threshold`;
+  # docs/cnn.md "Session 19"). verify_threshold: 0 turns it off.
+  verify_threshold: 0.55  # models/cornerdet/cornerverify.json
   verifier_sha256: 20fa62affe51c8fb7f04e943788b49671c2a33eb3b0b62cfbb5c414b1502be7f
-  verify_below: 0.95
+  verify_below: 1.0
 candidate_quads:
   max_edge_px: 60
 quad_classifier:

@@ -62,6 +62,21 @@ def test_train_split_takes_the_first_n_training_captures():
         data.main(["generate", "--out", "/nonexistent", "--train", "0"])
 
 
+def test_val_split_keeps_the_first_two_and_adds_new_actors():
+    assert data.val_split(data.DEFAULT_VAL_CAPTURES) == data.DEFAULT_SPLITS["val"]
+    assert data.val_split(1) == data.DEFAULT_SPLITS["val"][:1]
+    s = data.val_split(10)
+    assert s[:2] == data.DEFAULT_SPLITS["val"] and [seed for seed, _, _ in s] == list(range(2001, 2011))
+    assert {m for _, m, _ in s} == set(data.TRAIN_MOTIONS) and {st for _, _, st in s} == {"train"}
+    test = {seed for seed, _, _ in data.DEFAULT_SPLITS["test"]} | {seed for seed, _, _ in data.train_split(999)}
+    assert not test & {seed for seed, _, _ in s}
+    for bad in (0, 1000):
+        with pytest.raises(ValueError, match="validation captures"):
+            data.val_split(bad)
+    with pytest.raises(SystemExit):
+        data.main(["generate", "--out", "/nonexistent", "--val", "0"])
+
+
 def test_cell_targets_follow_the_pixel_centre_convention():
     # cell (0, 0) holds x, y in [5.5, 13.5) of the patch (6 px margin, pixel centres)
     lab, msk, off = data.cell_targets(np.array([[5.5, 13.4], [21.5, 5.5]]), np.array([[9.0, 29.0]]), 3, 3)
@@ -188,6 +203,8 @@ def test_cpp_plugin_matches_python(heldout_capture, verify, optimize):
     vmeta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "cornerverify.json")))
     cfg = os.path.join(ROOT, "configs", "cnn.yaml")
     thr = vmeta["threshold"] if verify else 0.0
+    block = __import__("yaml").safe_load(open(cfg))["corner_detector"]
+    below, cthr = block["verify_below"], block["threshold"]
     over = [
         f"corner_detector.model={os.path.abspath(SHIPPED)}",
         f"corner_detector.sha256={meta['sha256']}",
@@ -203,7 +220,7 @@ def test_cpp_plugin_matches_python(heldout_capture, verify, optimize):
         path = heldout_capture / "images" / cam / "000000.png"
         img8 = __import__("cv2").imread(str(path), 0)
         cpp = np.array(pipe.detect_corners(img8), np.float64).reshape(-1, 3)
-        py = cd.detect(model, img8, cd.DetectOptions(verify_threshold=thr), ver)
+        py = cd.detect(model, img8, cd.DetectOptions(threshold=cthr, verify_threshold=thr, verify_below=below), ver)
         assert len(cpp) == len(py) > 50
         np.testing.assert_allclose(cpp[:, :2], py[:, :2], atol=1e-4)
         np.testing.assert_allclose(cpp[:, 2], py[:, 2], atol=1e-4)
@@ -224,10 +241,10 @@ def test_cpp_plugin_runs_either_verifier_size_as_python(heldout_capture, tmp_pat
     ver = vf.load(path, sha)
     model = cd.load(SHIPPED)
     img8 = cv2.imread(str(heldout_capture / "images" / "cam00" / "000000.png"), 0)
-    raw = cd.detect(model, img8, cd.DetectOptions())
+    raw = cd.detect(model, img8, cd.DetectOptions(threshold=0.2))
     lg = vf.logits(ver, img8, raw[:, :2])
     thr = float(1 / (1 + np.exp(-np.median(lg))))
-    py = cd.detect(model, img8, cd.DetectOptions(verify_threshold=thr, verify_below=1.0), ver)
+    py = cd.detect(model, img8, cd.DetectOptions(threshold=0.2, verify_threshold=thr, verify_below=1.0), ver)
     assert len(raw) // 3 < len(py) < len(raw)
     core, dirs = _core_and_cnn_plugin_dirs()
     meta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "model.json")))
@@ -238,6 +255,7 @@ def test_cpp_plugin_runs_either_verifier_size_as_python(heldout_capture, tmp_pat
         f"corner_detector.verifier_model={path}",
         f"corner_detector.verifier_sha256={sha}",
         "corner_detector.verify_below=1.0",
+        "corner_detector.threshold=0.2",
     ]
     pipe = core.Pipeline(os.path.join(ROOT, "configs", "cnn.yaml"), over, dirs[:1] + list(suitcap.plugin_dirs()))
     cpp = np.array(pipe.detect_corners(img8), np.float64).reshape(-1, 3)
@@ -273,7 +291,11 @@ def test_shipped_verifier_on_heldout_studio_scene(heldout_capture):
     model, ver = cd.load(SHIPPED), vf.load(VERIFIER, vmeta["sha256"])
     samples = data.load_capture(heldout_capture)
     off = score(model, samples)
-    on = score(model, samples, cd.DetectOptions(verify_threshold=vmeta["threshold"]), ver)
+    choice = vmeta["threshold_choice"]
+    opt = cd.DetectOptions(
+        threshold=choice["detector_threshold"], verify_threshold=vmeta["threshold"], verify_below=choice["verify_below"]
+    )
+    on = score(model, samples, opt, ver)
     print(
         f"recall {off['recall']:.4f} -> {on['recall']:.4f}, precision {off['precision']:.4f} -> {on['precision']:.4f}"
     )
@@ -282,9 +304,12 @@ def test_shipped_verifier_on_heldout_studio_scene(heldout_capture):
     # single detections (one corner is 0.13 % of recall here). Session 17 (trilinear studio renders): 0.9974 ->
     # 0.9974, 0.6977 -> 0.9063; the bound rose from 0.86 to 0.88. Session 18 (the seam junctions in ignore_xy,
     # docs/studio.md "Ignore junctions"): 0.9974 -> 0.9974, 0.7100 -> 0.9205 (66 false positives); the bound is 0.90.
+    # Session 19 (CornerdetNet at 0.05 and the verifier at 0.55 on every corner, chosen on ten val captures:
+    # docs/cnn.md "Session 19"): 0.9974 -> 0.9948 (2 of the 766 corners), 0.7100 -> 0.9832 (13 false positives);
+    # the precision bound rose from 0.90 to 0.97 (0.9420 with the verifier at 0.25, CornerdetNet at 0.2).
     assert on["recall"] >= off["recall"] - 0.003, (off, on)
     assert on["precision"] >= off["precision"] + 0.15, (off, on)
-    assert on["precision"] >= 0.90, on
+    assert on["precision"] >= 0.97, on
     assert on["loc_err_px"]["p99"] <= off["loc_err_px"]["p99"] + 0.05, (off, on)
 
 
@@ -320,3 +345,90 @@ def test_verifier_sweep_agrees_with_the_scorer(heldout_capture, tmp_path):
     assert "| val | 0.3 | fixed | 0.6000 |" in vf.sweep_table(fixed)
     with pytest.raises(ValueError, match="verify_thresholds"):
         vf.sweep(tmp_path, SHIPPED, VERIFIER, thresholds=(0.3,), keeps=(), progress=False, verify_thresholds=(1.0,))
+
+
+def test_verifier_threshold_is_chosen_on_visible_recall_and_recorded(heldout_capture, tmp_path):
+    """`verifier threshold`: the largest grid threshold within the recall budget (the next one costs more), the
+    sweep's numbers at it, and --write records it beside a verifier without touching the network file."""
+    import shutil
+
+    from suitcap.cnn import verifier as vf
+
+    for name in ("val-4242", "test-4242"):
+        (tmp_path / name).symlink_to(heldout_capture, target_is_directory=True)
+    budget = 0.002
+    c = vf.choose_threshold(tmp_path, SHIPPED, VERIFIER, budget, threshold=0.3, step=0.1, progress=False)
+    off, on = c["rows"]["val"]["off"], c["rows"]["val"]["on"]
+    assert on["recall"] >= off["recall"] - budget and on["fp"] < off["fp"], c
+    grid = [s["verify_threshold"] for s in c["scanned"]]
+    assert grid[: grid.index(c["threshold"]) + 1] == pytest.approx(
+        [0.1 * k for k in range(1, len(grid) + 1)][: grid.index(c["threshold"]) + 1]
+    )
+    assert all(s["recall"] >= off["recall"] - budget for s in c["scanned"] if s["verify_threshold"] <= c["threshold"])
+    if c["threshold"] < 0.85:  # the scan stopped at the first threshold over the budget
+        assert c["scanned"][-1]["recall"] < off["recall"] - budget, c["scanned"]
+    fixed = vf.sweep(
+        tmp_path, SHIPPED, VERIFIER, thresholds=(0.3,), keeps=(), progress=False, verify_thresholds=(c["threshold"],)
+    )
+    assert {k: fixed[1][k] for k in ("tp", "fn", "fp")} == {k: on[k] for k in ("tp", "fn", "fp")}
+    assert c["rows"]["test"] == c["rows"]["val"]  # the same images
+    assert 0 < c["kept"]["val"]["negatives_removed"] < 1 and c["kept"]["val"]["positives_kept"] > 0.9
+    with pytest.raises(ValueError, match="max_recall_loss"):
+        vf.choose_threshold(tmp_path, SHIPPED, VERIFIER, -0.1, progress=False)
+    with pytest.raises(ValueError, match="detector_thresholds"):
+        vf.choose_threshold(tmp_path, SHIPPED, VERIFIER, budget, progress=False, detector_thresholds=(1.5,))
+
+    # CornerdetNet's threshold chosen too: the floor stays CornerdetNet's recall alone at 0.3, and the pair with the
+    # highest val precision among those every smaller verifier threshold keeps above it wins
+    j = vf.choose_threshold(
+        tmp_path, SHIPPED, VERIFIER, budget, threshold=0.3, step=0.1, progress=False, detector_thresholds=(0.15,)
+    )
+    assert j["detector_thresholds"] == [0.15, 0.3] and j["reference_recall"] == off["recall"]
+    ok = []
+    for tau in (0.15, 0.3):
+        rows = [r for r in j["scanned"] if r["detector_threshold"] == tau]
+        for r in rows:
+            if r["recall"] < off["recall"] - budget:
+                break
+            ok.append(r)
+    assert ok and max((r["precision"], r["recall"]) for r in ok) == (
+        j["rows"]["val"]["on"]["precision"],
+        j["rows"]["val"]["on"]["recall"],
+    )
+    assert (j["detector_threshold"], j["threshold"]) in {(r["detector_threshold"], r["verify_threshold"]) for r in ok}
+    assert j["rows"]["val"]["on"]["precision"] >= on["precision"]
+
+    # --write: the JSON keeps the training rule's threshold and gets the new one; the card shows both
+    d = tmp_path / "models"
+    d.mkdir()
+    for n in ("cornerverify.pt", "cornerverify.json"):
+        shutil.copy(os.path.join(ROOT, "models", "cornerdet", n), d / n)
+    before = json.loads((d / "cornerverify.json").read_text())
+    pt = (d / "cornerverify.pt").read_bytes()
+    vf.write_threshold(d / "cornerverify.pt", c)
+    after = json.loads((d / "cornerverify.json").read_text())
+    assert after["threshold"] == c["threshold"] and after["sha256"] == before["sha256"]
+    assert after["trained_threshold"] == before.get(
+        "trained_threshold", {"threshold": before["threshold"], "rule": before["threshold_rule"]}
+    )
+    assert (d / "cornerverify.pt").read_bytes() == pt
+    card = (d / "MODEL_CARD-cornerverify.md").read_text()
+    assert f"threshold {c['threshold']:.4f}" in card and "training rule's threshold" in card
+    assert not list(d.glob("*.tmp"))
+    vf.write_threshold(d / "cornerverify.pt", c)  # again: the training rule's threshold is not overwritten
+    assert json.loads((d / "cornerverify.json").read_text())["trained_threshold"] == after["trained_threshold"]
+    (d / "cornerverify.pt").write_bytes(pt[:-1] + bytes([pt[-1] ^ 1]))
+    with pytest.raises(ValueError, match="is not the SHA-256"):
+        vf.write_threshold(d / "cornerverify.pt", c)
+
+
+def test_cnn_config_runs_the_verifier_at_its_recorded_threshold():
+    """configs/cnn.yaml's verify_threshold is the one models/cornerdet/cornerverify.json records."""
+    import yaml
+
+    cfg = yaml.safe_load(open(os.path.join(ROOT, "configs", "cnn.yaml")))["corner_detector"]
+    vmeta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "cornerverify.json")))
+    assert cfg["verify_threshold"] == vmeta["threshold"]
+    assert cfg["verify_below"] == vmeta["threshold_choice"]["verify_below"]
+    assert cfg["threshold"] == vmeta["threshold_choice"]["detector_threshold"]
+    assert cfg["verifier_sha256"] == vmeta["sha256"]

@@ -379,6 +379,8 @@ def test_shipped_models_cpp_equals_python(heldout_capture, optimize):
 # filtering"): 0.820 (1059 / 1292) labeled, 1 scorer's wrong label (mislocated, right id), 0 wrong ids. Before:
 # 0.805 (session 14; 0.798 in session 13) and 4 scorer's wrong. The bounds rose from 0.80 to 0.81 and fell from 4
 # to 2 wrong labels.
+# Session 19 (CornerdetNet at 0.05, the verifier at 0.55 on every corner, configs/cnn.yaml): 0.820 (1059 / 1292), 1
+# scorer's wrong, 0 wrong ids, as before (0.822 with the verifier at 0.25, CornerdetNet at 0.2). The bounds stay.
 HELDOUT_MIN_LABELED_FRACTION = 0.81
 HELDOUT_MAX_WRONG_IDS = 0  # labels naming a suit corner that is not there: measured 0
 HELDOUT_MAX_WRONG_LABELS = 2  # the scorer's count, mislocated ones included
@@ -413,7 +415,8 @@ def test_shipped_models_label_a_heldout_scene(heldout_capture):
 # Session 16 (the multi-view label check, configs/cnn.yaml `multiview`): on this 4-camera scene the checked labels
 # reach 0.834 (1078 / 1292) against the images' 0.805, with the same 4 scorer's wrong labels and 0 wrong ids.
 # Session 17 (trilinear studio renders; `overrule`): 0.859 (1110 / 1292) against 0.820, 1 scorer's wrong, 0 wrong
-# ids; the bound rose from 0.83 to 0.85.
+# ids; the bound rose from 0.83 to 0.85. Session 19 (CornerdetNet at 0.05, the verifier at 0.55 on every corner):
+# 0.859 (1110 / 1292), 1 scorer's wrong, 0 wrong ids, as before.
 HELDOUT_MIN_MULTIVIEW_FRACTION = 0.85
 
 
@@ -470,13 +473,17 @@ def test_candidate_labels_follow_the_config_options(heldout_capture):
     from suitcap import compare
 
     core, pipe = _shipped()
-    _, _, grey, truth = next(iter(_images(heldout_capture)))
-    corners = np.array(pipe.detect_corners(grey), np.float64).reshape(-1, 3)
-    xy = [tuple(c[:2]) for c in corners]
     loose = [("min_contrast", "0"), ("check_corners", "false")]
-    _, px_loose, _ = core.candidate_quads(grey, xy, loose)
-    _, px_default, _ = core.candidate_quads(grey, xy)
-    assert len(px_loose) > len(px_default)
+    for image in _images(heldout_capture):  # an image where the looser options make more candidates
+        _, _, grey, truth = image
+        corners = np.array(pipe.detect_corners(grey), np.float64).reshape(-1, 3)
+        xy = [tuple(c[:2]) for c in corners]
+        _, px_loose, _ = core.candidate_quads(grey, xy, loose)
+        _, px_default, _ = core.candidate_quads(grey, xy)
+        if len(px_loose) > len(px_default):
+            break
+    else:
+        pytest.fail("the looser candidate_quads options made no more candidates in any image")
     labels, codes = compare.label_candidates(grey, truth, corners, px_loose, loose)
     assert len(labels) == len(codes) == len(px_loose) and (labels >= 0).any()
     with pytest.raises(compare.CompareError, match="candidate_quads options"):

@@ -61,9 +61,21 @@ def train_split(n: int) -> list[tuple[int, str, str]]:
     return [(1001 + k, TRAIN_MOTIONS[k % 4], "train") for k in range(n)]
 
 
+DEFAULT_VAL_CAPTURES = 2
+
+
+def val_split(n: int) -> list[tuple[int, str, str]]:
+    """The first n validation captures: seeds 2001 (calisthenics) and 2002 (roll), then 2003, 2004, ... in the
+    training motions in turn (new actors, the training styles: the test's motion and styles stay unseen)."""
+    if not 1 <= n <= 999:
+        raise ValueError(f"--val: between 1 and 999 validation captures, got {n}")
+    first = [(2001, "calisthenics", "train"), (2002, "roll", "train")]
+    return (first + [(2001 + k, TRAIN_MOTIONS[k % 4], "train") for k in range(2, n)])[:n]
+
+
 DEFAULT_SPLITS = {
     "train": train_split(DEFAULT_TRAIN_CAPTURES),
-    "val": [(2001, "calisthenics", "train"), (2002, "roll", "train")],
+    "val": val_split(DEFAULT_VAL_CAPTURES),
     "test": [(3001, "yoga", "heldout"), (3002, "yoga", "heldout"), (3003, "yoga", "heldout")],
 }
 DEFAULT_OVERRIDES = {"keep_cameras": 8, "frames": 3}
@@ -368,11 +380,17 @@ def main(argv=None) -> int:
         default=DEFAULT_TRAIN_CAPTURES,
         help=f"number of training captures (seeds 1001, 1002, ...; default {DEFAULT_TRAIN_CAPTURES})",
     )
+    g.add_argument(
+        "--val",
+        type=int,
+        default=DEFAULT_VAL_CAPTURES,
+        help=f"number of validation captures (seeds 2001, 2002, ...; default {DEFAULT_VAL_CAPTURES})",
+    )
     g.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     if a.cmd == "generate":
         try:
-            splits = dict(DEFAULT_SPLITS, train=train_split(a.train))
+            splits = dict(DEFAULT_SPLITS, train=train_split(a.train), val=val_split(a.val))
         except ValueError as e:
             ap.error(str(e))
         caps = generate(Path(a.out), splits, progress=not a.quiet)

@@ -3,8 +3,10 @@
 CornerdetNet decides from a 20×20 window (paper A.1). Most of its false positives look like X-junctions in that
 window and are told apart only by what is around them: glyph strokes inside a white square, a square's corner
 against the background at the suit's silhouette, crossing lines of the backdrop. The verifier reads a 32×32 patch
-centred on each detection and keeps it iff sigmoid(logit) ≥ ``verify_threshold`` (chosen on the validation
-captures to keep a fraction of their positives: ``train --keep``, 0.995 for the shipped verifier).
+centred on each detection and keeps it iff sigmoid(logit) ≥ ``verify_threshold``. ``train --keep`` sets a
+threshold that keeps a fraction of the validation positives; ``threshold`` chooses it (and CornerdetNet's) on the
+validation captures' recall of visible corners and records it in the JSON, as the shipped one was (docs/cnn.md
+"Session 19").
 
     input   x       float32 [N, 1, 32, 32], grey in [0, 1]: image rows cy − 16 … cy + 15, columns cx − 16 … cx + 15,
                     cx = floor(x + 0.5), cy = floor(y + 0.5), edge-replicated outside the image
@@ -30,6 +32,8 @@ in ``ignore_xy`` (real junctions the quad stage rejects, as CornerdetNet's own l
     python -m suitcap.cnn.verifier collect --data /tmp/cnn/data64 --out /tmp/cnn/verify --threshold 0.1
     python -m suitcap.cnn.verifier train --samples /tmp/cnn/verify --out models/cornerdet --steps 6000 \
         --channels 24 48 64 --hidden 64 --keep 0.995
+    python -m suitcap.cnn.verifier threshold --data /tmp/cnn/data64 --max-recall-loss 0.0005 --verify-below 1.0 \
+        --threshold 0.2 --detector-thresholds 0.05 0.1 0.15 0.2 --write
 
 ``cornerdet.detect(model, image, DetectOptions(verify_threshold=t), verifier=load(...))`` and the ``cnn`` corner
 plugin's ``verify_threshold`` / ``verifier_model`` options run it.
@@ -398,6 +402,26 @@ def model_card(info: dict) -> str:
     p = info.get("signature", {}).get("patch", PATCH)
     cc = info.get("context_channels") or []
     ctx = f"; context branch (the {p}² patch at half resolution) {cc}" if cc else ""
+    chosen, at = "", "the threshold"
+    tt = info.get("trained_threshold")
+    if tt is not None:
+        at = f"the training rule's threshold {tt['threshold']:.4f} ({tt['rule']})"
+        c = info.get("threshold_choice") or {}
+        lines = [
+            f"| {sp} | {r['off']['recall']:.4f} / {r['off']['precision']:.4f} | {r['on']['recall']:.4f} / "
+            f"{r['on']['precision']:.4f} | {r['on']['tp']} / {r['on']['fn']} / {r['on']['fp']} | "
+            f"{c['kept'][sp]['positives_kept']:.4f} | {c['kept'][sp]['negatives_removed']:.3f} |"
+            for sp, r in c.get("rows", {}).items()
+        ]
+        chosen = (
+            f"\n  (command: `{c.get('command', '')}`, on the val-/test- captures of `python -m suitcap.cnn.data "
+            f"generate` in `{c.get('data', '')}`; "
+            f"the training rule gave {tt['threshold']:.4f})\n\n"
+            f"The scorer at the threshold, CornerdetNet at {c.get('detector_threshold')} "
+            "(visible corners at 1.5 px):\n\n"
+            "| split | recall / precision, verifier off | recall / precision | TP / FN / FP | positives kept "
+            "| negatives removed |\n|---|---|---|---|---|---|\n" + "\n".join(lines)
+        )
     return f"""# CornerVerifyNet (suitcap `cnn` corner detector, `verify_threshold`)
 
 Signature: `float32 [N, 1, {p}, {p}]` grey patches in [0, 1] centred on (floor(x + 0.5), floor(y + 0.5)) of each
@@ -411,14 +435,52 @@ CornerdetNet detection -> `float32 [N]` logits (suitcap.cnn.verifier; docs/cnn.m
 - data: the shipped CornerdetNet's detections on the `suitcap.cnn.data` captures ({info["data"]["train"]["detections"]}
   training detections, {info["data"]["train"]["positive"]} positive); validation val-*, test test-* (new actors, the
   motion `yoga` and the glyph styles `heldout`, as for CornerdetNet)
-- threshold {info["threshold"]:.4f}: {info["threshold_rule"]}
+- threshold {info["threshold"]:.4f}: {info["threshold_rule"]}{chosen}
 
-Detections kept at the threshold (positives: matched to a visible corner or an `ignore_xy` junction):
+Detections kept at {at} (positives: matched to a visible corner or an `ignore_xy` junction):
 
 | split | positives | negatives | positives kept | negatives removed |
 |---|---|---|---|---|
 {rows}
 """
+
+
+def _logit(t: float) -> float:
+    return math.log(t / (1 - t))
+
+
+def _detections(det_model, ver, samples, threshold: float):
+    """CornerdetNet's detections (without the verifier) at ``threshold`` and the verifier's logit of each."""
+    from . import cornerdet as cd
+
+    dets = [cd.detect(det_model, s.image, cd.DetectOptions(threshold=threshold)) for s in samples]
+    lgs = [logits(ver, s.image, d[:, :2]).astype(np.float64) for s, d in zip(samples, dets, strict=True)]
+    return dets, lgs
+
+
+def _score_rule(samples, dets, lgs, lt: float | None, verify_below: float) -> dict:
+    """The scorer's totals when the verifier (logit threshold ``lt``; None = off) looks at the detections scored
+    below ``verify_below``, as ``cornerdet.detect`` and the plugin do."""
+    from suitcap.eval import eval_image
+
+    tot = {"tp": 0, "fn": 0, "fp": 0}
+    errs = []
+    for s, d, lg in zip(samples, dets, lgs, strict=True):
+        if lt is not None:
+            d = d[(d[:, 2] >= verify_below) | (lg >= lt)]
+        r = eval_image(s.truth, {"corners": d.tolist()})
+        for k in tot:
+            tot[k] += r[k]
+        errs.append(r["_loc_err"])
+    e = np.concatenate(errs) if errs else np.zeros(0)
+    return {
+        "verify_threshold": None if lt is None else float(1 / (1 + math.exp(-lt))),
+        **tot,
+        "recall": tot["tp"] / max(1, tot["tp"] + tot["fn"]),
+        "precision": tot["tp"] / max(1, tot["tp"] + tot["fp"]),
+        "loc_mean": float(e.mean()) if len(e) else float("nan"),
+        "loc_p99": float(np.percentile(e, 99)) if len(e) else float("nan"),
+    }
 
 
 def sweep(
@@ -439,8 +501,6 @@ def sweep(
     for t in verify_thresholds:
         if not 0.0 < t < 1.0:
             raise ValueError(f"verify_thresholds: sigmoid values in (0, 1), got {t}")
-    from suitcap.eval import eval_image
-
     from . import cornerdet as cd
     from . import data as dd
 
@@ -455,41 +515,152 @@ def sweep(
     for split in ("val", "test"):
         samples = [x for c in by_split[split] for x in dd.load_capture(c)]
         for thr in thresholds:
-            dets = [cd.detect(det_model, s.image, cd.DetectOptions(threshold=thr)) for s in samples]
-            lgs = [logits(ver, s.image, d[:, :2]).astype(np.float64) for s, d in zip(samples, dets, strict=True)]
+            dets, lgs = _detections(det_model, ver, samples, thr)
             if split == "val":
                 y = np.concatenate([detection_labels(s.truth, d[:, :2]) for s, d in zip(samples, dets, strict=True)])
                 pos = np.concatenate(lgs)[y == 1]
                 vts[thr] = {k: keep_threshold(pos, k) for k in keeps}
             rules = [(None, None)] + [(k, vts[thr][k]) for k in keeps]
-            rules += [(None, math.log(t / (1 - t))) for t in verify_thresholds]
+            rules += [(None, _logit(t)) for t in verify_thresholds]
             for keep, lt in rules:
-                tot = {"tp": 0, "fn": 0, "fp": 0}
-                errs = []
-                for s, d, lg in zip(samples, dets, lgs, strict=True):
-                    if lt is not None:
-                        d = d[(d[:, 2] >= verify_below) | (lg >= lt)]
-                    r = eval_image(s.truth, {"corners": d.tolist()})
-                    for k in tot:
-                        tot[k] += r[k]
-                    errs.append(r["_loc_err"])
-                e = np.concatenate(errs) if errs else np.zeros(0)
-                rows.append(
-                    {
-                        "split": split,
-                        "threshold": thr,
-                        "keep": keep,
-                        "verify_threshold": None if lt is None else float(1 / (1 + math.exp(-lt))),
-                        **tot,
-                        "recall": tot["tp"] / max(1, tot["tp"] + tot["fn"]),
-                        "precision": tot["tp"] / max(1, tot["tp"] + tot["fp"]),
-                        "loc_mean": float(e.mean()) if len(e) else float("nan"),
-                        "loc_p99": float(np.percentile(e, 99)) if len(e) else float("nan"),
-                    }
-                )
+                row = _score_rule(samples, dets, lgs, lt, verify_below)
+                rows.append({"split": split, "threshold": thr, "keep": keep, **row})
             if progress:
                 print(f"[verifier sweep] {split} threshold {thr}: {time.time() - t0:.0f} s", file=sys.stderr)
     return rows
+
+
+def choose_threshold(
+    data: Path,
+    detector_path: Path,
+    verifier_path: Path,
+    max_recall_loss: float,
+    threshold: float = DetectOptions.threshold,
+    verify_below: float = DetectOptions.verify_below,
+    step: float = 0.01,
+    progress=True,
+    detector_thresholds=None,
+) -> dict:
+    """The verifier threshold, and with ``detector_thresholds`` CornerdetNet's too, chosen on the visible corners'
+    recall. The floor is the val captures' recall of CornerdetNet alone at ``threshold`` less ``max_recall_loss``.
+    For each CornerdetNet threshold (``detector_thresholds``, default ``threshold`` alone) the verifier threshold is
+    the largest multiple of ``step`` such that it and every smaller one keep val recall at or above the floor; of
+    those pairs the one with the highest val precision wins (then the higher recall). A lower CornerdetNet threshold
+    finds more corners and leaves the verifier more recall to spend. Unlike ``train --keep``, which counts every
+    positive, a lost ``ignore_xy`` junction costs nothing here: it is no visible corner. Returns the rule, the val and
+    test rows at the chosen pair (verifier off and on, as :func:`sweep` gives them), what it keeps of each split's
+    detections, and every pair scanned."""
+    if not 0.0 <= max_recall_loss < 1.0:
+        raise ValueError(f"max_recall_loss: a recall fraction in [0, 1), got {max_recall_loss}")
+    if not 0.0 < step < 0.5:
+        raise ValueError(f"step: a sigmoid step in (0, 0.5), got {step}")
+    taus = sorted({float(threshold)} | {float(x) for x in (detector_thresholds or ())})
+    for x in taus:
+        if not 0.0 < x < 1.0:
+            raise ValueError(f"detector_thresholds: CornerdetNet thresholds in (0, 1), got {x}")
+    from . import cornerdet as cd
+    from . import data as dd
+
+    det_model, ver = cd.load(detector_path), load(verifier_path)
+    caps = dd.find_captures([data])
+    by_split = {sp: [c for c in caps if dd.capture_split(c) == sp] for sp in ("val", "test")}
+    for sp, cs in by_split.items():
+        if not cs:
+            raise ValueError(f"{data}: no {sp}- captures (python -m suitcap.cnn.data generate)")
+    t0 = time.time()
+    samples = {sp: [x for c in by_split[sp] for x in dd.load_capture(c)] for sp in ("val", "test")}
+    val = {tau: _detections(det_model, ver, samples["val"], tau) for tau in taus}
+    reference = _score_rule(samples["val"], *val[threshold], None, verify_below)
+    floor = reference["recall"] - max_recall_loss
+    best, scanned = None, []
+    for tau in taus:
+        for k in range(1, int(math.floor((1.0 - 1e-9) / step)) + 1):
+            t = round(k * step, 10)
+            row = _score_rule(samples["val"], *val[tau], _logit(t), verify_below)
+            scanned.append(
+                {
+                    "detector_threshold": tau,
+                    "verify_threshold": t,
+                    "recall": row["recall"],
+                    "precision": row["precision"],
+                }
+            )
+            if progress:
+                print(
+                    f"[verifier threshold] CornerdetNet {tau} verifier {t:.3f}: val recall {row['recall']:.4f} "
+                    f"precision {row['precision']:.4f} ({time.time() - t0:.0f} s)",
+                    file=sys.stderr,
+                )
+            if row["recall"] < floor:
+                break
+            if best is None or (row["precision"], row["recall"]) > (best[2]["precision"], best[2]["recall"]):
+                best = (tau, t, row)
+    if best is None:
+        raise ValueError(
+            f"no verifier threshold down to {step} keeps val recall within {max_recall_loss} of {reference}"
+        )
+    tau, t = best[0], best[1]
+    loaded = {
+        "val": (samples["val"], *val[tau]),
+        "test": (samples["test"], *_detections(det_model, ver, samples["test"], tau)),
+    }
+    rows = {
+        sp: {
+            "off": _score_rule(*loaded[sp], None, verify_below),
+            "on": _score_rule(*loaded[sp], _logit(t), verify_below),
+        }
+        for sp in loaded
+    }
+    kept_by = {}
+    for sp, (smp, ds, ls) in loaded.items():
+        y = np.concatenate([detection_labels(s.truth, d[:, :2]) for s, d in zip(smp, ds, strict=True)])
+        conf = np.concatenate([d[:, 2] for d in ds])
+        m = (y >= 0) & (conf < verify_below)  # the detections the verifier looks at
+        kept_by[sp] = kept(np.concatenate(ls)[m], y[m], _logit(t))
+    which = f"CornerdetNet at {tau} (of {', '.join(str(x) for x in taus)}) and " if len(taus) > 1 else ""
+    return {
+        "threshold": t,
+        "rule": f"{which}the largest multiple of {step} keeping val recall within {max_recall_loss:.2%} of "
+        f"CornerdetNet's alone at {threshold}"
+        + (", the highest val precision" if len(taus) > 1 else "")
+        + f" (verified below {verify_below})",
+        "detector_threshold": tau,
+        "reference_threshold": threshold,
+        "reference_recall": reference["recall"],
+        "detector_thresholds": taus,
+        "verify_below": verify_below,
+        "max_recall_loss": max_recall_loss,
+        "step": step,
+        "data": str(data),
+        "detector_sha256": sha256_file(detector_path),
+        "rows": rows,
+        "kept": kept_by,
+        "scanned": scanned,
+        "seconds": round(time.time() - t0, 1),
+    }
+
+
+def write_threshold(verifier_path: Path, choice: dict) -> Path:
+    """Record ``choice`` (:func:`choose_threshold`) as the threshold of the verifier's JSON beside it (the training
+    rule's threshold stays as ``trained_threshold``) and rewrite its model card; both atomically."""
+    verifier_path = Path(verifier_path)
+    jp = verifier_path.with_suffix(".json")
+    try:
+        info = json.loads(jp.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{jp}: cannot read the verifier's JSON: {e}") from e
+    sha = sha256_file(verifier_path)
+    if info.get("sha256") != sha:
+        raise ValueError(f"{jp}: sha256 {info.get('sha256')} is not the SHA-256 of {verifier_path} ({sha})")
+    info.setdefault("trained_threshold", {"threshold": info["threshold"], "rule": info["threshold_rule"]})
+    info["threshold"], info["threshold_rule"] = choice["threshold"], choice["rule"]
+    info["threshold_choice"] = {k: v for k, v in choice.items() if k not in ("threshold", "rule")}
+    info["threshold_choice"]["command"] = "python -m suitcap.cnn.verifier " + " ".join(sys.argv[1:])
+    for name, text in ((jp, json.dumps(info, indent=1)), (jp.parent / f"MODEL_CARD-{jp.stem}.md", model_card(info))):
+        tmp = name.with_name(name.name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(name)
+    return jp
 
 
 def sweep_table(rows: list[dict]) -> str:
@@ -561,6 +732,34 @@ def main(argv=None) -> int:
         help="as the plugin: surer corners are not verified",
     )
     w.add_argument("--threads", type=int, default=2)
+    h = sub.add_parser(
+        "threshold", help="choose the verifier threshold on the val captures' recall; --write records it"
+    )
+    h.add_argument("--data", type=Path, required=True, help="folder of val-/test- captures (suitcap.cnn.data)")
+    h.add_argument("--detector", type=Path, default=Path("models/cornerdet/cornerdet.pt"))
+    h.add_argument("--verifier", type=Path, default=Path("models/cornerdet/cornerverify.pt"))
+    h.add_argument(
+        "--max-recall-loss",
+        type=float,
+        required=True,
+        help="the val recall (a fraction) the verifier may cost against no verifier, e.g. 0.0005",
+    )
+    h.add_argument(
+        "--threshold",
+        type=float,
+        default=DetectOptions.threshold,
+        help="CornerdetNet's threshold: its recall alone is what the verifier may cost --max-recall-loss of",
+    )
+    h.add_argument(
+        "--detector-thresholds",
+        type=float,
+        nargs="+",
+        help="CornerdetNet thresholds to choose from too (the pair with the highest val precision wins)",
+    )
+    h.add_argument("--verify-below", type=float, default=DetectOptions.verify_below)
+    h.add_argument("--step", type=float, default=0.01, help="the grid of verifier thresholds (sigmoid)")
+    h.add_argument("--write", action="store_true", help="record it in the verifier's JSON and model card")
+    h.add_argument("--threads", type=int, default=2)
     a = ap.parse_args(argv)
     try:
         if a.cmd == "sweep":
@@ -575,6 +774,22 @@ def main(argv=None) -> int:
                 verify_thresholds=a.verify_thresholds,
             )
             print(sweep_table(rows))
+        elif a.cmd == "threshold":
+            torch.set_num_threads(a.threads)
+            choice = choose_threshold(
+                a.data,
+                a.detector,
+                a.verifier,
+                a.max_recall_loss,
+                a.threshold,
+                a.verify_below,
+                a.step,
+                detector_thresholds=a.detector_thresholds,
+            )
+            if a.write:
+                print(f"wrote {write_threshold(a.verifier, choice)}", file=sys.stderr)
+            keys = ("threshold", "detector_threshold", "rule", "rows", "kept")
+            print(json.dumps({k: choice[k] for k in keys}, indent=1))
         elif a.cmd == "collect":
             torch.set_num_threads(a.threads)
             print(json.dumps(collect(a.data, a.out, a.detector, threshold=a.threshold, patch=a.patch)))
