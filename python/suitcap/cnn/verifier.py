@@ -483,6 +483,21 @@ def _score_rule(samples, dets, lgs, lt: float | None, verify_below: float) -> di
     }
 
 
+def _models_and_splits(data: Path, detector_path: Path, verifier_path: Path, required) -> tuple:
+    """CornerdetNet, the verifier, and the val / test captures of a data folder (each split in ``required`` must
+    have one)."""
+    from . import cornerdet as cd
+    from . import data as dd
+
+    det_model, ver = cd.load(detector_path), load(verifier_path)
+    caps = dd.find_captures([data])
+    by_split = {sp: [c for c in caps if dd.capture_split(c) == sp] for sp in ("val", "test")}
+    for sp in required:
+        if not by_split[sp]:
+            raise ValueError(f"{data}: no {sp}- captures (python -m suitcap.cnn.data generate)")
+    return det_model, ver, by_split
+
+
 def sweep(
     data: Path,
     detector_path: Path,
@@ -501,14 +516,9 @@ def sweep(
     for t in verify_thresholds:
         if not 0.0 < t < 1.0:
             raise ValueError(f"verify_thresholds: sigmoid values in (0, 1), got {t}")
-    from . import cornerdet as cd
     from . import data as dd
 
-    det_model, ver = cd.load(detector_path), load(verifier_path)
-    caps = dd.find_captures([data])
-    by_split = {sp: [c for c in caps if dd.capture_split(c) == sp] for sp in ("val", "test")}
-    if not by_split["val"]:
-        raise ValueError(f"{data}: no val- captures (python -m suitcap.cnn.data generate)")
+    det_model, ver, by_split = _models_and_splits(data, detector_path, verifier_path, ("val",))
     rows = []
     vts: dict[float, dict] = {}
     t0 = time.time()
@@ -558,15 +568,9 @@ def choose_threshold(
     for x in taus:
         if not 0.0 < x < 1.0:
             raise ValueError(f"detector_thresholds: CornerdetNet thresholds in (0, 1), got {x}")
-    from . import cornerdet as cd
     from . import data as dd
 
-    det_model, ver = cd.load(detector_path), load(verifier_path)
-    caps = dd.find_captures([data])
-    by_split = {sp: [c for c in caps if dd.capture_split(c) == sp] for sp in ("val", "test")}
-    for sp, cs in by_split.items():
-        if not cs:
-            raise ValueError(f"{data}: no {sp}- captures (python -m suitcap.cnn.data generate)")
+    det_model, ver, by_split = _models_and_splits(data, detector_path, verifier_path, ("val", "test"))
     t0 = time.time()
     samples = {sp: [x for c in by_split[sp] for x in dd.load_capture(c)] for sp in ("val", "test")}
     val = {tau: _detections(det_model, ver, samples["val"], tau) for tau in taus}
@@ -679,6 +683,15 @@ def sweep_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _scoring_args(p: argparse.ArgumentParser) -> None:
+    """The options ``sweep`` and ``threshold`` share: the captures, both networks, the gate and the threads."""
+    p.add_argument("--data", type=Path, required=True, help="folder of val-/test- captures (suitcap.cnn.data)")
+    p.add_argument("--detector", type=Path, default=Path("models/cornerdet/cornerdet.pt"))
+    p.add_argument("--verifier", type=Path, default=Path("models/cornerdet/cornerverify.pt"))
+    p.add_argument("--verify-below", type=float, default=DetectOptions.verify_below, help="surer corners skip it")
+    p.add_argument("--threads", type=int, default=2)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m suitcap.cnn.verifier", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -713,9 +726,7 @@ def main(argv=None) -> int:
         help=f"the threshold keeps this fraction of the validation positives (default {KEEP_POSITIVES})",
     )
     w = sub.add_parser("sweep", help="the corner table for CornerdetNet thresholds × verifier keep fractions")
-    w.add_argument("--data", type=Path, required=True, help="folder of val-/test- captures (suitcap.cnn.data)")
-    w.add_argument("--detector", type=Path, default=Path("models/cornerdet/cornerdet.pt"))
-    w.add_argument("--verifier", type=Path, default=Path("models/cornerdet/cornerverify.pt"))
+    _scoring_args(w)
     w.add_argument("--thresholds", type=float, nargs="+", default=[0.1, 0.2, 0.3])
     w.add_argument("--keep", type=float, nargs="+", default=[0.999, 0.998, 0.995])
     w.add_argument(
@@ -725,19 +736,10 @@ def main(argv=None) -> int:
         default=[],
         help="fixed verifier thresholds (sigmoid) too: verifiers compared at the same recall",
     )
-    w.add_argument(
-        "--verify-below",
-        type=float,
-        default=DetectOptions.verify_below,
-        help="as the plugin: surer corners are not verified",
-    )
-    w.add_argument("--threads", type=int, default=2)
     h = sub.add_parser(
         "threshold", help="choose the verifier threshold on the val captures' recall; --write records it"
     )
-    h.add_argument("--data", type=Path, required=True, help="folder of val-/test- captures (suitcap.cnn.data)")
-    h.add_argument("--detector", type=Path, default=Path("models/cornerdet/cornerdet.pt"))
-    h.add_argument("--verifier", type=Path, default=Path("models/cornerdet/cornerverify.pt"))
+    _scoring_args(h)
     h.add_argument(
         "--max-recall-loss",
         type=float,
@@ -756,10 +758,8 @@ def main(argv=None) -> int:
         nargs="+",
         help="CornerdetNet thresholds to choose from too (the pair with the highest val precision wins)",
     )
-    h.add_argument("--verify-below", type=float, default=DetectOptions.verify_below)
     h.add_argument("--step", type=float, default=0.01, help="the grid of verifier thresholds (sigmoid)")
     h.add_argument("--write", action="store_true", help="record it in the verifier's JSON and model card")
-    h.add_argument("--threads", type=int, default=2)
     a = ap.parse_args(argv)
     try:
         if a.cmd == "sweep":
@@ -776,16 +776,8 @@ def main(argv=None) -> int:
             print(sweep_table(rows))
         elif a.cmd == "threshold":
             torch.set_num_threads(a.threads)
-            choice = choose_threshold(
-                a.data,
-                a.detector,
-                a.verifier,
-                a.max_recall_loss,
-                a.threshold,
-                a.verify_below,
-                a.step,
-                detector_thresholds=a.detector_thresholds,
-            )
+            kw = {"verify_below": a.verify_below, "step": a.step, "detector_thresholds": a.detector_thresholds}
+            choice = choose_threshold(a.data, a.detector, a.verifier, a.max_recall_loss, a.threshold, **kw)
             if a.write:
                 print(f"wrote {write_threshold(a.verifier, choice)}", file=sys.stderr)
             keys = ("threshold", "detector_threshold", "rule", "rows", "kept")
