@@ -7,6 +7,7 @@ import os
 import numpy as np
 import pytest
 import torch
+import yaml
 from suitcap.cnn import cornerdet as cd
 from suitcap.cnn import data
 
@@ -203,7 +204,7 @@ def test_cpp_plugin_matches_python(heldout_capture, verify, optimize):
     vmeta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "cornerverify.json")))
     cfg = os.path.join(ROOT, "configs", "cnn.yaml")
     thr = vmeta["threshold"] if verify else 0.0
-    block = __import__("yaml").safe_load(open(cfg))["corner_detector"]
+    block = yaml.safe_load(open(cfg))["corner_detector"]
     below, cthr = block["verify_below"], block["threshold"]
     over = [
         f"corner_detector.model={os.path.abspath(SHIPPED)}",
@@ -424,8 +425,6 @@ def test_verifier_threshold_is_chosen_on_visible_recall_and_recorded(heldout_cap
 
 def test_cnn_config_runs_the_verifier_at_its_recorded_threshold():
     """configs/cnn.yaml's verify_threshold is the one models/cornerdet/cornerverify.json records."""
-    import yaml
-
     cfg = yaml.safe_load(open(os.path.join(ROOT, "configs", "cnn.yaml")))["corner_detector"]
     vmeta = json.load(open(os.path.join(ROOT, "models", "cornerdet", "cornerverify.json")))
     assert cfg["verify_threshold"] == vmeta["threshold"]

@@ -136,9 +136,13 @@ def patch_of(model) -> int:
     return int(meta["patch"]) if meta is not None else int(model.patch)
 
 
+def _logit(t: float) -> float:
+    return math.log(t / (1 - t))
+
+
 def keep(model, image: np.ndarray, xy: np.ndarray, threshold: float) -> np.ndarray:
     """Detections the verifier keeps: sigmoid(logit) >= threshold, compared as the plugin does (logit >= logit(t))."""
-    return logits(model, image, xy).astype(np.float64) >= math.log(threshold / (1 - threshold))
+    return logits(model, image, xy).astype(np.float64) >= _logit(threshold)
 
 
 # ----------------------------------------------------------------------------- files
@@ -445,10 +449,6 @@ Detections kept at {at} (positives: matched to a visible corner or an `ignore_xy
 """
 
 
-def _logit(t: float) -> float:
-    return math.log(t / (1 - t))
-
-
 def _detections(det_model, ver, samples, threshold: float):
     """CornerdetNet's detections (without the verifier) at ``threshold`` and the verifier's logit of each."""
     from . import cornerdet as cd
@@ -609,11 +609,11 @@ def choose_threshold(
         "test": (samples["test"], *_detections(det_model, ver, samples["test"], tau)),
     }
     rows = {
-        sp: {
-            "off": _score_rule(*loaded[sp], None, verify_below),
-            "on": _score_rule(*loaded[sp], _logit(t), verify_below),
-        }
-        for sp in loaded
+        "val": {"off": _score_rule(*loaded["val"], None, verify_below), "on": best[2]},  # the scan scored "on"
+        "test": {
+            "off": _score_rule(*loaded["test"], None, verify_below),
+            "on": _score_rule(*loaded["test"], _logit(t), verify_below),
+        },
     }
     kept_by = {}
     for sp, (smp, ds, ls) in loaded.items():
