@@ -55,7 +55,7 @@ _LAYOUT_MARGIN = 0.10
 
 KINDS = ("ttf", "hershey")
 SPLITS = ("train", "heldout")
-FONT_SUFFIXES = (".ttf", ".otf", ".ttc")
+FONT_SUFFIXES = (".ttf", ".otf", ".ttc", ".woff", ".woff2")  # Pillow (FreeType) reads WOFF and WOFF2
 
 
 class GlyphStyleError(ValueError):
