@@ -495,8 +495,9 @@ def _synthetic_text(d: dict) -> str:
     pool = d.get("synthetic_pool") or {}
     if pool.get("fonts"):
         text += (
-            f", {100 * pool['fraction']:.0f} % of them in one of {pool['fonts']} other installed fonts "
-            "(`quaddata synthetic --font-pool`; the held-out styles' families left out)"
+            f", {100 * pool['fraction']:.0f} % of them in one of {pool['fonts']} fonts of the font pool "
+            "(`quaddata synthetic --font-pool`, the folders of the command below; the held-out styles' families "
+            "left out)"
         )
     if pool.get("shape_aug"):
         text += ", all with the wider glyph randomisation and the motion blur of `quaddata synthetic --shape-aug`"
