@@ -20,3 +20,14 @@ def clean_capture(tmp_path_factory):
     out = tmp_path_factory.mktemp("cap") / "clean"
     generate(out, seed=0, cameras=3, frames=2, noise=0.0, blur=0.0, progress=False)
     return str(out)
+
+
+@pytest.fixture
+def user_styles():
+    """font_pool registers process-wide user styles: restore the registry so later studio renders are unchanged."""
+    from suitcap.studio import glyphs
+
+    saved = dict(glyphs._USER)
+    yield
+    glyphs._USER.clear()
+    glyphs._USER.update(saved)

@@ -14,15 +14,6 @@ URW = "/usr/share/fonts/opentype/urw-base35"
 
 
 @pytest.fixture
-def user_styles():
-    """font_pool registers process-wide user styles: restore the registry so later studio renders are unchanged."""
-    saved = dict(glyphs._USER)
-    yield
-    glyphs._USER.clear()
-    glyphs._USER.update(saved)
-
-
-@pytest.fixture
 def font_dir(tmp_path):
     want = {
         "sans/DejaVuSans.ttf": f"{DEJAVU}/DejaVuSans.ttf",

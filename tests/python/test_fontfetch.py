@@ -16,14 +16,6 @@ from suitcap.studio import fontfetch, glyphs
 DEJAVU = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"
 
 
-@pytest.fixture
-def user_styles():
-    saved = dict(glyphs._USER)
-    yield
-    glyphs._USER.clear()
-    glyphs._USER.update(saved)
-
-
 def _woff(tmp_path):
     if not os.path.isfile(DEJAVU):
         pytest.skip("fonts-dejavu-core not installed (scripts/setup installs it)")
