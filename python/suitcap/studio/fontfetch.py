@@ -13,7 +13,7 @@ written into a temporary folder and renamed into place: a family folder is eithe
     python -m suitcap.studio.fontfetch fetch --out build/fonts
     python -m suitcap.studio.fontfetch lock --ids IDS.txt        # maintainers: re-pin the list
 
-The pool is read by ``python -m suitcap.cnn.quaddata synthetic --font-pool /usr/share/fonts build/fonts``.
+The pool is read by ``python -m suitcap.cnn.quaddata synthetic --font-pool /usr/share/fonts --font-pool build/fonts``.
 The held-out glyph styles' families are not in the list (see docs/glyph-styles.md, "The wider font pool").
 """
 
