@@ -89,9 +89,9 @@ def _check_integrity(data: bytes, integrity: str, what: str) -> None:
 def _pick_files(names: list[str], fid: str) -> list[str]:
     """The Latin, upright WOFF files to keep: weights 400 and 700, or the nearest ones a family has."""
     have = {}
+    prefix = f"{fid}-latin-"
     for n in names:
         base = n.rsplit("/", 1)[-1]
-        prefix = f"{fid}-latin-"
         if not (base.startswith(prefix) and base.endswith("-normal.woff")):
             continue
         w = base[len(prefix) : -len("-normal.woff")]
