@@ -8,7 +8,14 @@
 #include <unordered_map>
 #include <unordered_set>
 
+#include "labeling/multiview_internal.h"
+
 namespace suitcap {
+
+using labeling_internal::CameraCentres;
+using labeling_internal::Contains;
+using labeling_internal::InsideMargin;
+using labeling_internal::PlaneNormal;
 
 bool MultiviewOptions::Check(std::string* error) const {
   if (!(max_px > 0)) {
@@ -132,42 +139,6 @@ std::vector<std::vector<CornerId>> GridNeighbours(const Suit& suit) {
   }
   return nb;
 }
-
-namespace {
-
-bool Contains(const std::vector<int>& v, int x) { return std::find(v.begin(), v.end(), x) != v.end(); }
-
-std::vector<Eigen::Vector3d> CameraCentres(const Rig& rig) {
-  std::vector<Eigen::Vector3d> c(rig.size());
-  for (size_t k = 0; k < rig.size(); ++k) c[k] = rig[k].CenterInWorld();
-  return c;
-}
-
-// At least `margin` pixels inside the outermost pixel centres (the studio's visibility margin, studio.md).
-bool InsideMargin(double x, double y, double w, double h, double margin) {
-  return x >= margin && y >= margin && x <= w - 1 - margin && y <= h - 1 - margin;
-}
-
-// Unit normal of the least-squares plane through `pts`, turned towards `towards` (a direction).
-bool PlaneNormal(const std::vector<Eigen::Vector3d>& pts, const Eigen::Vector3d& towards,
-                 Eigen::Vector3d* n) {
-  if (pts.size() < 3) return false;
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (const auto& p : pts) mean += p;
-  mean /= static_cast<double>(pts.size());
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  for (const auto& p : pts) cov += (p - mean) * (p - mean).transpose();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov);
-  if (es.info() != Eigen::Success) return false;
-  const Eigen::Vector3d ev = es.eigenvalues();
-  // Collinear points (a row of corners) leave the plane undetermined.
-  if (!(ev(1) > 1e-6 * std::max(ev(2), 1e-12))) return false;
-  *n = es.eigenvectors().col(0).normalized();
-  if (n->dot(towards) < 0) *n = -*n;
-  return true;
-}
-
-}  // namespace
 
 MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::vector<CornerId>>& neighbours,
                                        const std::vector<Point3>& points, const MultiviewOptions& opt,
@@ -419,14 +390,16 @@ CompletionProposals ProposeCompletedCorners(const Rig& rig, const Suit& suit,
     }
     out.predicted[x] = X;
     out.side_mm[x] = side;
+    out.max_error_mm[x] = opt.complete_max_error * side;
   }
   return out;
 }
 
-int AcceptCompletedCorners(const CompletionProposals& prop, const std::vector<Point3>& triangulated,
-                           const MultiviewOptions& opt, std::vector<Point3>* points,
-                           std::vector<ViewLabels>* views, MultiviewCounts* counts) {
+int AcceptProposedPoints(const CompletionProposals& prop, const std::vector<Point3>& triangulated,
+                         double max_px, std::vector<Point3>* points, std::vector<ViewLabels>* views,
+                         int* points_added) {
   int added = 0;
+  *points_added = 0;
   std::unordered_map<int, const Point3*> tri;
   for (const Point3& p : triangulated) tri[p.corner_id] = &p;
   // A detection two accepted points claim in one view: neither labels it.
@@ -434,10 +407,11 @@ int AcceptCompletedCorners(const CompletionProposals& prop, const std::vector<Po
   std::vector<const Point3*> accepted;
   for (const auto& [x, X] : prop.predicted) {
     const auto it = tri.find(x);
-    if (it == tri.end()) continue;
+    const auto tol = prop.max_error_mm.find(x);
+    if (it == tri.end() || tol == prop.max_error_mm.end()) continue;
     const Point3& p = *it->second;
-    if (p.cameras.size() < 2 || !(p.mean_reproj_px <= opt.complete_max_px)) continue;
-    if (!((p.xyz_mm - X).norm() <= opt.complete_max_error * prop.side_mm.at(x))) continue;
+    if (p.cameras.size() < 2 || !(p.mean_reproj_px <= max_px)) continue;
+    if (!((p.xyz_mm - X).norm() <= tol->second)) continue;
     accepted.push_back(&p);
   }
   std::unordered_set<int> accepted_ids;
@@ -451,7 +425,7 @@ int AcceptCompletedCorners(const CompletionProposals& prop, const std::vector<Po
   }
   for (const Point3* p : accepted) {
     points->push_back(*p);
-    ++counts->completed_points;
+    ++*points_added;
   }
   for (size_t k = 0; k < prop.observations.size(); ++k) {
     const Observation& o = prop.observations[k];
@@ -465,6 +439,15 @@ int AcceptCompletedCorners(const CompletionProposals& prop, const std::vector<Po
     ++added;
   }
   for (auto& v : *views) std::sort(v.labels.begin(), v.labels.end());
+  return added;
+}
+
+int AcceptCompletedCorners(const CompletionProposals& prop, const std::vector<Point3>& triangulated,
+                           const MultiviewOptions& opt, std::vector<Point3>* points,
+                           std::vector<ViewLabels>* views, MultiviewCounts* counts) {
+  int npoints = 0;
+  const int added = AcceptProposedPoints(prop, triangulated, opt.complete_max_px, points, views, &npoints);
+  counts->completed_points += npoints;
   counts->completed_labels += added;
   return added;
 }

@@ -102,6 +102,7 @@ struct CompletionProposals {
   std::vector<std::pair<int, int>> view_det;
   std::map<int, Eigen::Vector3d> predicted;  // id -> predicted position
   std::map<int, double> side_mm;             // id -> the predicting squares' mean side
+  std::map<int, double> max_error_mm;        // id -> the farthest its point may lie from the prediction
 };
 CompletionProposals ProposeCompletedCorners(const Rig& rig, const Suit& suit,
                                             const std::vector<Point3>& points,
@@ -113,6 +114,15 @@ CompletionProposals ProposeCompletedCorners(const Rig& rig, const Suit& suit,
 int AcceptCompletedCorners(const CompletionProposals& proposals, const std::vector<Point3>& triangulated,
                            const MultiviewOptions& options, std::vector<Point3>* points,
                            std::vector<ViewLabels>* views, MultiviewCounts* counts);
+
+// Keeps the triangulated proposals (`triangulated`: the triangulator's points of `proposals.observations`)
+// from at least two cameras with a mean reprojection error of at most `max_px`, within `max_error_mm` of
+// their prediction: appends them to `points` and labels their cameras' detections in `views` (a detection two
+// kept points claim in one view labels neither). Returns the labels added; `*points_added` gets the points
+// kept.
+int AcceptProposedPoints(const CompletionProposals& proposals, const std::vector<Point3>& triangulated,
+                         double max_px, std::vector<Point3>* points, std::vector<ViewLabels>* views,
+                         int* points_added);
 
 // Drops the labels of the cameras each point rejected (after a second triangulation); returns how many.
 int DropRejectedLabels(const std::vector<Point3>& points, std::vector<ViewLabels>* views);

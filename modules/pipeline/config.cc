@@ -14,7 +14,8 @@ namespace {
 
 const std::set<std::string> kStageBlocks = {"corner_detector", "quad_classifier", "triangulator",
                                             "inpainter"};
-const std::set<std::string> kModuleBlocks = {"image", "candidate_quads", "labeling", "multiview", "run"};
+const std::set<std::string> kModuleBlocks = {"image",     "candidate_quads", "labeling",
+                                             "multiview", "temporal",        "run"};
 
 template <class Opts>
 Opts ParseBlock(const std::string& source, const std::string& block, const OptionValues& values,
@@ -96,9 +97,10 @@ PipelineConfig PipelineConfig::FromYaml(const std::string& text, const std::stri
       continue;
     }
     if (!kStageBlocks.count(block) && !kModuleBlocks.count(block)) {
-      ThrowInputError(source, block,
-                      "unknown block (expected corner_detector, quad_classifier, triangulator, "
-                      "inpainter, image, candidate_quads, labeling, multiview, run or plugin_path)");
+      ThrowInputError(
+          source, block,
+          "unknown block (expected corner_detector, quad_classifier, triangulator, "
+          "inpainter, image, candidate_quads, labeling, multiview, temporal, run or plugin_path)");
     }
     if (kv.second.IsNull()) {
       c.raw[block];
@@ -155,6 +157,11 @@ PipelineConfig PipelineConfig::FromYaml(const std::string& text, const std::stri
       ParseBlock(source, "candidate_quads", c.raw["candidate_quads"], CandidateQuadOptions::Binder());
   c.labeling = ParseBlock(source, "labeling", c.raw["labeling"], LabelingOptions::Binder());
   c.multiview = ParseBlock(source, "multiview", c.raw["multiview"], MultiviewOptions::Binder());
+  c.temporal = ParseBlock(source, "temporal", c.raw["temporal"], TemporalOptions::Binder());
+  if (c.temporal.enabled && !c.multiview.enabled) {
+    ThrowInputError(source, "temporal.enabled",
+                    "needs multiview.enabled: true (it carries the frames' checked labels and points)");
+  }
   c.run = ParseBlock(source, "run", c.raw["run"], RunSettings::Binder());
   return c;
 }

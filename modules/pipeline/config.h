@@ -7,6 +7,7 @@
 //   quad_classifier: {plugin: tesseract}
 //   labeling:        {require_two_quads: false}
 //   multiview:       {enabled: true}
+//   temporal:        {enabled: true, window: 2}
 //   triangulator:    {plugin: ransac}
 //   inpainter:       {plugin: none}
 //   image:           {bayer: none}
@@ -25,6 +26,7 @@
 #include "image/image_io.h"
 #include "labeling/labeling.h"
 #include "labeling/multiview.h"
+#include "labeling/temporal.h"
 #include "plugin/plugin_registry.h"
 #include "quads/candidate_quads.h"
 #include "util/options.h"
@@ -56,6 +58,7 @@ struct PipelineConfig {
   CandidateQuadOptions candidate_quads;
   LabelingOptions labeling;
   MultiviewOptions multiview;
+  TemporalOptions temporal;
   RunSettings run;
   // The raw key/values of every block as finally applied (for the canonical
   // dump and the hash).

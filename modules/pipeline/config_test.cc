@@ -100,6 +100,8 @@ TEST(PipelineConfig, MinimalConfigGetsDefaults) {
   EXPECT_EQ(c.run.overlays, "first");
   EXPECT_FALSE(c.labeling.require_two_quads);
   EXPECT_FALSE(c.multiview.enabled);  // the paper's pipeline unless a config turns it on
+  EXPECT_FALSE(c.temporal.enabled);
+  EXPECT_EQ(c.temporal.window, 2);
   EXPECT_EQ(c.candidate_quads.max_edge_px, 60);
   EXPECT_TRUE(c.plugin_path.empty());
   // An empty block is allowed and means defaults.
@@ -210,6 +212,14 @@ TEST(PipelineConfig, BadModuleValuesNameFileBlockAndKey) {
   EXPECT_TRUE(Contains(m, "test.yaml: multiview: option 'enabled'"));
   m = ErrorOf([] { Parse(kConfig, {"multiview.complete_rounds=99"}); });
   EXPECT_TRUE(Contains(m, "multiview: option 'complete_rounds'"));
+  m = ErrorOf([] { Parse(kConfig, {"temporal.window=0"}); });
+  EXPECT_TRUE(Contains(m, "test.yaml: temporal: option 'window'"));
+  m = ErrorOf([] { Parse(kConfig, {"temporal.max_error_mm=nan"}); });
+  EXPECT_TRUE(Contains(m, "temporal: option 'max_error_mm'"));
+  // The temporal stage carries the frames' checked labels: without the multi-view check it has none.
+  m = ErrorOf([] { Parse(kConfig, {"temporal.enabled=true", "multiview.enabled=false"}); });
+  EXPECT_TRUE(Contains(m, "test.yaml: temporal.enabled: needs multiview.enabled")) << m;
+  EXPECT_TRUE(Parse(kConfig, {"temporal.enabled=true", "multiview.enabled=true"}).temporal.enabled);
 }
 
 TEST(PipelineConfig, HashIgnoresFormattingButNotValues) {

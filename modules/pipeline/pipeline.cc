@@ -46,6 +46,21 @@ std::string InputStamp(const std::filesystem::path& p) {
 
 double Round(double v, double scale) { return std::round(v * scale) / scale; }
 
+// The labels of `views` as observations to triangulate.
+std::vector<Observation> ObservationsOf(const std::vector<ViewLabels>& views) {
+  std::vector<Observation> obs;
+  for (const ViewLabels& v : views) {
+    for (const auto& [det, id] : v.labels) {
+      Observation o;
+      o.corner_id = id;
+      o.camera = v.camera;
+      o.pixel = Eigen::Vector2d(v.corners->at(det).x, v.corners->at(det).y);
+      obs.push_back(o);
+    }
+  }
+  return obs;
+}
+
 }  // namespace
 
 Pipeline::Pipeline(PipelineConfig config, const PluginRegistry& registry)
@@ -59,8 +74,12 @@ Worker Pipeline::CreateWorker() const {
       registry_.CreateCornerDetector(config_.corner_detector.plugin, config_.corner_detector.options);
   w.quad_classifier =
       registry_.CreateQuadClassifier(config_.quad_classifier.plugin, config_.quad_classifier.options);
-  w.triangulator = registry_.CreateTriangulator(config_.triangulator.plugin, config_.triangulator.options);
+  w.triangulator = CreateTriangulator();
   return w;
+}
+
+std::unique_ptr<Triangulator> Pipeline::CreateTriangulator() const {
+  return registry_.CreateTriangulator(config_.triangulator.plugin, config_.triangulator.options);
 }
 
 std::unique_ptr<Inpainter> Pipeline::CreateInpainter() const {
@@ -103,20 +122,7 @@ FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
     v.labels = img->labeling.labels;
     views.push_back(std::move(v));
   }
-  auto observations = [&]() {
-    std::vector<Observation> obs;
-    for (const ViewLabels& v : views) {
-      for (const auto& [det, id] : v.labels) {
-        Observation o;
-        o.corner_id = id;
-        o.camera = v.camera;
-        o.pixel = Eigen::Vector2d(v.corners->at(det).x, v.corners->at(det).y);
-        obs.push_back(o);
-      }
-    }
-    return obs;
-  };
-  std::vector<Observation> obs = observations();
+  std::vector<Observation> obs = ObservationsOf(views);
   fr.num_observations = static_cast<int>(obs.size());
   const auto t0 = Clock::now();
   fr.points = w.triangulator->Triangulate(rig, obs);
@@ -136,7 +142,7 @@ FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
       if (AcceptCompletedCorners(prop, tri, mo, &fr.points, &views, &mc) == 0) break;
       check();  // the new points label the cameras that did not see them yet
     }
-    obs = observations();
+    obs = ObservationsOf(views);
     fr.num_observations = static_cast<int>(obs.size());
     fr.points = w.triangulator->Triangulate(rig, obs);
     mc.dropped_rejected += DropRejectedLabels(fr.points, &views);
@@ -145,6 +151,56 @@ FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
   }
   std::sort(fr.points.begin(), fr.points.end(),
             [](const Point3& a, const Point3& b) { return a.corner_id < b.corner_id; });
+  return fr;
+}
+
+FrameResult Pipeline::PropagateFrame(Triangulator& triangulator, const Rig& rig, const FrameResult& frame,
+                                     const std::vector<const ImageResult*>& images,
+                                     const std::vector<const FrameResult*>& sources, const Suit& suit) const {
+  const auto t0 = Clock::now();
+  FrameResult fr = frame;
+  fr.temporal = true;
+  std::map<int, const std::vector<Corner>*> corners_of;  // Rig index -> detections
+  for (const ImageResult* img : images) corners_of[img->camera_index] = &img->corners;
+  std::vector<ViewLabels> views;
+  for (const auto& [cam, labels] : frame.view_labels) {
+    const auto it = corners_of.find(cam);
+    if (it == corners_of.end()) continue;
+    ViewLabels v;
+    v.camera = cam;
+    v.corners = it->second;
+    v.labels = labels;
+    views.push_back(std::move(v));
+  }
+  std::vector<const std::vector<Point3>*> source_points;
+  for (const FrameResult* s : sources) {
+    source_points.push_back(&s->points);
+    fr.temporal_sources.push_back(s->frame);
+  }
+  const MultiviewOptions& mo = config_.multiview;
+  const auto neighbours = GridNeighbours(suit);
+  TemporalCounts& tc = fr.temporal_counts;
+  const CompletionProposals prop =
+      ProposeFromOtherFrames(rig, neighbours, source_points, fr.points, views, config_.temporal, mo, &tc);
+  if (!prop.observations.empty()) {
+    const std::vector<Point3> tri = triangulator.Triangulate(rig, prop.observations);
+    tc.labels_added =
+        AcceptProposedPoints(prop, tri, config_.temporal.max_px, &fr.points, &views, &tc.points_added);
+  }
+  if (tc.points_added > 0) {
+    // The new points label the cameras that did not see them yet; then the frame is triangulated again.
+    MultiviewCounts mc = CheckLabelsAcrossViews(rig, neighbours, fr.points, mo, &views);
+    tc.check_added = mc.added;
+    const std::vector<Observation> obs = ObservationsOf(views);
+    fr.num_observations = static_cast<int>(obs.size());
+    fr.points = triangulator.Triangulate(rig, obs);
+    DropRejectedLabels(fr.points, &views);
+  }
+  fr.view_labels.clear();
+  for (const ViewLabels& v : views) fr.view_labels.emplace_back(v.camera, v.labels);
+  std::sort(fr.points.begin(), fr.points.end(),
+            [](const Point3& a, const Point3& b) { return a.corner_id < b.corner_id; });
+  fr.temporal_ms = Ms(t0, Clock::now());
   return fr;
 }
 
@@ -258,7 +314,7 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& src)
 
 std::string FrameResultToJson(const FrameResult& r, const Rig& rig, const std::string& config_hash) {
   json j;
-  j["format"] = "suitcap.frame-result";
+  j["format"] = r.temporal ? "suitcap.temporal-result" : "suitcap.frame-result";
   j["version"] = 1;
   j["frame"] = r.frame;
   j["config_hash"] = config_hash;
@@ -299,6 +355,13 @@ std::string FrameResultToJson(const FrameResult& r, const Rig& rig, const std::s
                       {"completed_points", c.completed_points},
                       {"completed_labels", c.completed_labels},
                       {"ms", Round(r.multiview_ms, 1e3)}};
+  }
+  if (r.temporal) {
+    const TemporalCounts& c = r.temporal_counts;
+    j["temporal"] = {
+        {"sources", r.temporal_sources},  {"predicted", c.predicted},     {"few_support", c.few_support},
+        {"bad_fit", c.bad_fit},           {"proposed", c.proposed},       {"points_added", c.points_added},
+        {"labels_added", c.labels_added}, {"check_added", c.check_added}, {"ms", Round(r.temporal_ms, 1e3)}};
   }
   return j.dump(1) + "\n";
 }
@@ -375,7 +438,7 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
                       "or --overwrite to replace its results");
     }
     if (opt.overwrite) {
-      for (const char* sub : {"images", "frames", "overlays"}) fs::remove_all(out / sub, ec);
+      for (const char* sub : {"images", "frames", "temporal", "overlays"}) fs::remove_all(out / sub, ec);
       for (const char* f : {"summary.json", "trajectories.c3d", "config.yaml"}) fs::remove(out / f, ec);
     }
   }
@@ -384,6 +447,8 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
   // The summary marks a complete run: remove it first so an interrupted run
   // never looks complete.
   fs::remove(out / "summary.json", ec);
+  const TemporalOptions& temporal = pipeline.config().temporal;
+  if (!temporal.enabled) fs::remove_all(out / "temporal", ec);  // a resumed run without the stage: none stale
   WriteFileAtomic(out / "config.yaml", pipeline.config().CanonicalYaml());
 
   struct Task {
@@ -492,11 +557,55 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
   if (failure) std::rethrow_exception(failure);
   progress.Finish();
 
+  // Temporal stage: each frame from the frame results of the frames within the window (nearest first, the
+  // earlier one first at equal distance), never from their temporal results, so the order does not matter.
+  std::vector<FrameResult> temporal_results;
+  if (temporal.enabled) {
+    temporal_results.resize(frames.size());
+    Progress tprogress("temporal", frames.size(), opt.quiet);
+    std::atomic<size_t> tnext{0};
+    auto twork = [&]() {
+      try {
+        const std::unique_ptr<Triangulator> triangulator = pipeline.CreateTriangulator();
+        while (!failed) {
+          const size_t i = tnext++;
+          if (i >= frames.size()) break;
+          std::vector<const FrameResult*> sources;
+          for (int d = 1; d <= temporal.window; ++d) {
+            for (const int g : {frames[i] - d, frames[i] + d}) {
+              const auto it = frame_index.find(g);
+              if (it != frame_index.end()) sources.push_back(&frame_results[it->second]);
+            }
+          }
+          std::vector<const ImageResult*> imgs;
+          for (const ImageResult& ir : image_results[i])
+            if (ir.camera_index >= 0) imgs.push_back(&ir);
+          FrameResult tr = pipeline.PropagateFrame(*triangulator, rig, frame_results[i], imgs, sources, suit);
+          WriteFileAtomic(out / "temporal" / (FrameName(frames[i]) + ".json"),
+                          FrameResultToJson(tr, rig, hash));
+          temporal_results[i] = std::move(tr);
+          tprogress.Advance();
+        }
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(mutex);
+        if (!failure) failure = std::current_exception();
+        failed = true;
+      }
+    };
+    std::vector<std::thread> tpool;
+    const int tthreads = std::min<int>(threads, std::max<size_t>(1, frames.size()));
+    for (int k = 0; k < tthreads; ++k) tpool.emplace_back(twork);
+    for (auto& th : tpool) th.join();
+    if (failure) std::rethrow_exception(failure);
+    tprogress.Finish();
+  }
+  const std::vector<FrameResult>& final_results = temporal.enabled ? temporal_results : frame_results;
+
   // Sequence stage.
   InpaintInput in;
   in.num_vertices = suit.num_corners();
   in.frame_numbers = frames;
-  for (const FrameResult& fr : frame_results) in.points.push_back(fr.points);
+  for (const FrameResult& fr : final_results) in.points.push_back(fr.points);
   for (const SuitCode& c : suit.codes()) in.quads.push_back(c.corners);
   const auto ti = Clock::now();
   const InpaintResult completed = pipeline.CreateInpainter()->Inpaint(in);
@@ -528,9 +637,15 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
       per_image_ms.push_back(t.read_ms + t.corners_ms + t.quads_ms + t.classify_ms + t.label_ms);
     }
   }
-  double tri_ms = 0;
+  double tri_ms = 0, temporal_ms = 0;
+  for (const FrameResult& fr : temporal_results) {
+    temporal_ms += fr.temporal_ms;
+    for (const auto& [cam, ls] : fr.view_labels) s.temporal_labels += ls.size();
+    s.temporal_points_added += fr.temporal_counts.points_added;
+    s.temporal_labels_added += fr.temporal_counts.labels_added + fr.temporal_counts.check_added;
+  }
+  for (const FrameResult& fr : final_results) s.points += fr.points.size();
   for (const FrameResult& fr : frame_results) {
-    s.points += fr.points.size();
     tri_ms += fr.triangulate_ms + fr.multiview_ms;
     for (const auto& [cam, ls] : fr.view_labels) s.multiview_labels += ls.size();
     s.multiview_added += fr.multiview_counts.added;
@@ -558,6 +673,11 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
     j["counts"]["multiview_labels"] = s.multiview_labels;
     j["counts"]["multiview_added"] = s.multiview_added;
   }
+  if (temporal.enabled) {
+    j["counts"]["temporal_labels"] = s.temporal_labels;
+    j["counts"]["temporal_points_added"] = s.temporal_points_added;
+    j["counts"]["temporal_labels_added"] = s.temporal_labels_added;
+  }
   j["timings_ms"] = {
       {"per_image_mean",
        {{"read", sums[0] / n},
@@ -567,11 +687,13 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
         {"label", sums[4] / n}}},
       {"per_image_total_median", per_image_ms.empty() ? 0.0 : per_image_ms[per_image_ms.size() / 2]},
       {"triangulate_per_frame_mean", tri_ms / std::max(1, s.frames)},
+      {"temporal_per_frame_mean", temporal_ms / std::max(1, s.frames)},
       {"inpaint", inpaint_ms},
       {"c3d", c3d_ms},
       {"wall", s.seconds * 1000}};
   j["outputs"] = {{"images", "images/{camera}/{frame:06d}.json"},
                   {"frames", "frames/{frame:06d}.json"},
+                  {"temporal", temporal.enabled ? "temporal/{frame:06d}.json" : ""},
                   {"c3d", "trajectories.c3d"},
                   {"overlays", overlays == "none" ? "" : "overlays/{camera}/{frame:06d}.png"}};
   WriteFileAtomic(out / "summary.json", j.dump(2) + "\n");

@@ -8,7 +8,9 @@
 //
 // Each image and each frame is an idempotent task whose result is one JSON
 // file (docs/file-formats.md), written atomically; a frame task only needs
-// the image results of its frame. RunCapture schedules them on local threads.
+// the image results of its frame. With `temporal.enabled`, a temporal task per
+// frame then needs the frame results of the frames within `temporal.window`
+// (never their temporal results). RunCapture schedules them on local threads.
 #pragma once
 
 #include <filesystem>
@@ -19,6 +21,7 @@
 
 #include "labeling/labeling.h"
 #include "labeling/multiview.h"
+#include "labeling/temporal.h"
 #include "pipeline/capture.h"
 #include "pipeline/config.h"
 #include "plugin/plugin_registry.h"
@@ -52,6 +55,12 @@ struct FrameResult {
   std::vector<std::pair<int, std::vector<std::pair<int, int>>>> view_labels;
   MultiviewCounts multiview_counts;
   double multiview_ms = 0;
+  // A temporal result (`temporal.enabled`): the frame's labels and points after the labels carried from the
+  // frames `temporal_sources`.
+  bool temporal = false;
+  std::vector<int> temporal_sources;
+  TemporalCounts temporal_counts;
+  double temporal_ms = 0;
 };
 
 // The stage instances one worker thread uses.
@@ -68,6 +77,7 @@ class Pipeline {
   Pipeline(PipelineConfig config, const PluginRegistry& registry);
 
   Worker CreateWorker() const;
+  std::unique_ptr<Triangulator> CreateTriangulator() const;
   std::unique_ptr<Inpainter> CreateInpainter() const;
   const PipelineConfig& config() const { return config_; }
 
@@ -77,6 +87,12 @@ class Pipeline {
   // also the multi-view label check and a second triangulation.
   FrameResult ProcessFrame(Worker& worker, const Rig& rig, int frame,
                            const std::vector<const ImageResult*>& images, const Suit* suit = nullptr) const;
+  // Temporal stage of one frame (`temporal.enabled`): `frame`'s result of ProcessFrame, its images, and the
+  // results of ProcessFrame of the frames around it (`sources`, nearest first). Labels carried from them,
+  // the multi-view check again with the new points, a last triangulation.
+  FrameResult PropagateFrame(Triangulator& triangulator, const Rig& rig, const FrameResult& frame,
+                             const std::vector<const ImageResult*>& images,
+                             const std::vector<const FrameResult*>& sources, const Suit& suit) const;
 
  private:
   PipelineConfig config_;
@@ -97,6 +113,7 @@ struct RunSummary {
   int images = 0, frames = 0, reused_images = 0;
   int64_t corners = 0, candidates = 0, accepted_quads = 0, labels = 0, points = 0;
   int64_t multiview_labels = 0, multiview_added = 0;  // with multiview.enabled
+  int64_t temporal_labels = 0, temporal_points_added = 0, temporal_labels_added = 0;  // temporal.enabled
   double seconds = 0;
 };
 

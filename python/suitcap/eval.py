@@ -347,9 +347,11 @@ def eval_image(
     truth_path="<truth image>",
     run_path="<run image>",
     multiview_labels=None,
+    temporal_labels=None,
 ) -> dict:
     """One image's tables; ``multiview_labels`` (the frame's labels for this image after the multi-view check)
-    are scored as well, under ``_multiview``."""
+    and ``temporal_labels`` (after the temporal propagation) are scored as well, under ``_multiview`` and
+    ``_temporal``."""
     T = parse_truth_image(truth, truth_path)
     txy, state = T["txy"], T["state"]
     vis_ids = np.nonzero(state == "visible")[0]
@@ -391,6 +393,8 @@ def eval_image(
     res.update(_score_labels(T, det, R["labels"], tol))
     if multiview_labels is not None:
         res["_multiview"] = _score_labels(T, det, multiview_labels, tol)
+    if temporal_labels is not None:
+        res["_temporal"] = _score_labels(T, det, temporal_labels, tol)
     # ---- quads: code-level correctness (unchanged definition) ----
     squares_by_code = {s["code"]: s for s in T["squares"]}
     q_ok, q_bad = 0, 0
@@ -660,6 +664,26 @@ def _sum_labels(per_image: list, vis: int) -> dict:
     }
 
 
+def _sum_points(per_frame: list) -> dict:
+    """The 3D tables summed over frames (eval_frame's results)."""
+    S = lambda key: int(sum(x[key] for x in per_frame))  # noqa: E731
+    err3 = np.array([e for x in per_frame for e in x["_err"]])
+    reproj = np.array([e for x in per_frame for e in x["_reproj"]])
+    v2, c2 = S("visible_2plus"), S("covered_2plus")
+    return {
+        "points": S("points"),
+        "correct": S("correct"),
+        "wrong": S("wrong"),
+        "unknown_id": S("unknown_id"),
+        "err_mm": _stats(err3, MM_PCTS),
+        "reproj_px": _stats(reproj, REPROJ_PCTS),
+        "visible_2plus": v2,
+        "covered_2plus": c2,
+        "coverage_2plus": _ratio(c2, v2),
+        "coverage_all": _ratio(S("_n_cov_all"), S("_n_all")),
+    }
+
+
 def parse_frame_labels(r: dict, path="<run frame>"):
     """A run frame's ``labels`` (each image's labels after the multi-view check): {camera: [(ci, cid)]}, or
     None when the frame has none (the check was off)."""
@@ -686,19 +710,23 @@ def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
     capture_dir = _resolve_truth_dir(truth_dir)
     run_dir = os.fspath(run_dir)
     cams, frames = _capture_layout(capture_dir)
-    per_image, per_frame, truth_xyz, vis_counts = [], [], [], []
+    per_image, per_frame, per_frame_temporal, truth_xyz, vis_counts = [], [], [], [], []
     for f in frames:
         vis_count = np.zeros(0, np.int64)
         frp = os.path.join(run_dir, "frames", f"{f:06d}.json")
         run_frame = _load_json(frp) if os.path.isfile(frp) else None
         mv_labels = parse_frame_labels(run_frame, frp) if run_frame is not None else None
+        tmp = os.path.join(run_dir, "temporal", f"{f:06d}.json")
+        run_temporal = _load_json(tmp) if os.path.isfile(tmp) else None
+        tmp_labels = parse_frame_labels(run_temporal, tmp) if run_temporal is not None else None
         for cam in cams:
             tp = os.path.join(capture_dir, "truth", "images", cam, f"{f:06d}.json")
             t = _load_json(tp)
             rp = os.path.join(run_dir, "images", cam, f"{f:06d}.json")
             r = _load_json(rp) if os.path.isfile(rp) else None
             mv = None if mv_labels is None else mv_labels.get(cam, [])
-            im = eval_image(t, r, tol, truth_path=tp, run_path=rp, multiview_labels=mv)
+            tl = None if tmp_labels is None else tmp_labels.get(cam, [])
+            im = eval_image(t, r, tol, truth_path=tp, run_path=rp, multiview_labels=mv, temporal_labels=tl)
             per_image.append(im)
             vis = im["_vis_ids"]
             n = max(len(vis_count), int(vis.max()) + 1 if len(vis) else 0)
@@ -708,6 +736,8 @@ def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
         tpath = os.path.join(capture_dir, "truth", "frames", f"{f:06d}.json")
         tf = _load_json(tpath)
         per_frame.append(eval_frame(tf, run_frame, vis_count, tpath, frp))
+        if run_temporal is not None:
+            per_frame_temporal.append(eval_frame(tf, run_temporal, vis_count, tpath, tmp))
         truth_xyz.append(_truth_frame_xyz(tf, tpath))
         vis_counts.append(vis_count)
 
@@ -736,6 +766,8 @@ def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
     labels = _sum_labels(per_image, vis)
     mv_images = [x["_multiview"] for x in per_image if "_multiview" in x]
     labels_multiview = _sum_labels(mv_images, vis) if mv_images else None
+    tmp_images = [x["_temporal"] for x in per_image if "_temporal" in x]
+    labels_temporal = _sum_labels(tmp_images, vis) if tmp_images else None
     nfv = S("fully_visible_squares", per_image)
     have_n = all(x["cm_n"] is not None for x in per_image)
     cm_n = S("cm_n", per_image) if have_n else None
@@ -759,24 +791,7 @@ def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
         "correct": S("code_correct", per_image),
         "accuracy": _ratio(S("code_correct", per_image), S("code_n", per_image)),
     }
-    err3 = np.array([e for x in per_frame for e in x["_err"]])
-    reproj = np.array([e for x in per_frame for e in x["_reproj"]])
-    v2 = S("visible_2plus", per_frame)
-    c2 = S("covered_2plus", per_frame)
-    nall = S("_n_all", per_frame)
-    call = S("_n_cov_all", per_frame)
-    points = {
-        "points": S("points", per_frame),
-        "correct": S("correct", per_frame),
-        "wrong": S("wrong", per_frame),
-        "unknown_id": S("unknown_id", per_frame),
-        "err_mm": _stats(err3, MM_PCTS),
-        "reproj_px": _stats(reproj, REPROJ_PCTS),
-        "visible_2plus": v2,
-        "covered_2plus": c2,
-        "coverage_2plus": _ratio(c2, v2),
-        "coverage_all": _ratio(call, nall),
-    }
+    points = _sum_points(per_frame)
     clean = lambda d: {k: v for k, v in d.items() if not k.startswith("_")}  # noqa: E731
     pim = []
     for x in per_image:
@@ -803,9 +818,11 @@ def evaluate(truth_dir, run_dir, tol=MATCH_PX, c3d="auto") -> dict:
         "corners": corners,
         "labels": labels,
         "labels_multiview": labels_multiview,
+        "labels_temporal": labels_temporal,
         "quads": quads,
         "codes": codes,
         "points3d": points,
+        "points3d_temporal": _sum_points(per_frame_temporal) if per_frame_temporal else None,
         "model": model,
         "per_image": pim,
         "per_frame": pfr,
@@ -869,6 +886,14 @@ def format_table(r: dict) -> str:
             f"{mv['wrong_mislocated']})  ambiguous-ok {mv['labels_ambiguous_correct']}  labeled "
             f"{_f(mv['labeled_fraction'])} of {mv['visible']} visible"
         )
+    tl = r.get("labels_temporal")
+    if tl:
+        lines.append(
+            f"Labels after the temporal propagation: correct {tl['correct']}  wrong {tl['wrong']} (wrong id "
+            f"{tl['wrong_id']}, truth hidden there {tl['wrong_near_invisible_truth']}, mislocated "
+            f"{tl['wrong_mislocated']})  ambiguous-ok {tl['labels_ambiguous_correct']}  labeled "
+            f"{_f(tl['labeled_fraction'])} of {tl['visible']} visible"
+        )
     wl = lab.get("wrong_list", [])
     for w in wl[:WRONG_LABELS_SHOWN]:
         lines.append(
@@ -887,6 +912,12 @@ def format_table(r: dict) -> str:
         f"95% {_f(rp['p95'], '{:.4f}')}  99% {_f(rp['p99'], '{:.4f}')}  99.9% {_f(rp['p99.9'], '{:.4f}')}  "
         f"max {_f(rp['max'], '{:.4f}')}",
     ]
+    pt = r.get("points3d_temporal")
+    if pt:
+        lines.append(
+            f"3D after the temporal propagation: points {pt['points']}  correct {pt['correct']}  "
+            f"wrong(>{WRONG_3D_MM:g}mm) {pt['wrong']}  coverage(>=2 views) {_f(pt['coverage_2plus'])}"
+        )
     m = r.get("model")
     lines += ["", "Model/hole filling: " + ("no C3D" if m is None else m["path"])]
     if m is not None:

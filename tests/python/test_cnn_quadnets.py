@@ -446,6 +446,45 @@ def test_multiview_check_labels_more_of_a_heldout_capture(heldout_capture, tmp_p
     assert r["points3d"]["wrong"] == 0 and r["points3d"]["points"] > 200
 
 
+def test_temporal_propagation_carries_labels_between_the_frames_of_a_heldout_capture(heldout_capture, tmp_path):
+    """configs/cnn.yaml's temporal stage on the held-out scene (two frames, each the other's source): the
+    temporal results name at least the corners the frames' checked labels name, with no wrong id and no wrong 3D
+    point, and a second run gives the same labels and points (each frame reads its neighbours' frame results,
+    never their temporal ones)."""
+    import suitcap
+    from suitcap import eval as ev
+
+    core, _ = _shipped()
+    cap = heldout_capture
+    images = str(cap / "images" / "{camera}" / "{frame}.png")
+    runs = []
+    for k in range(2):
+        run = tmp_path / f"run{k}"
+        core.run_capture(
+            os.path.join(ROOT, "configs", "cnn.yaml"), str(cap / "rig"), str(cap / "suit.json"), images, str(run),
+            [], list(suitcap.plugin_dirs()), False, True, True,
+        )  # fmt: skip
+        runs.append(run)
+    summary = json.loads((runs[0] / "summary.json").read_text())
+    assert summary["outputs"]["temporal"] == "temporal/{frame:06d}.json"
+    assert summary["counts"]["temporal_labels"] >= summary["counts"]["multiview_labels"]
+    frames = sorted(p.name for p in (runs[0] / "frames").glob("*.json"))
+    assert sorted(p.name for p in (runs[0] / "temporal").glob("*.json")) == frames == ["000000.json", "000001.json"]
+    for name, sources in zip(frames, ([1], [0]), strict=True):
+        t = json.loads((runs[0] / "temporal" / name).read_text())
+        assert t["format"] == "suitcap.temporal-result" and t["temporal"]["sources"] == sources
+        assert set(t["temporal"]) >= {"predicted", "proposed", "points_added", "labels_added", "check_added"}
+        again = json.loads((runs[1] / "temporal" / name).read_text())
+        assert again["labels"] == t["labels"] and again["points"] == t["points"]
+    r = ev.evaluate(cap, runs[0], c3d=None)
+    mv, tl = r["labels_multiview"], r["labels_temporal"]
+    assert tl["wrong_id"] <= HELDOUT_MAX_WRONG_IDS and tl["wrong"] <= HELDOUT_MAX_WRONG_LABELS, tl
+    # session 21: 1116 of 1292 visible corners against the checked labels' 1110, 0 wrong ids, 1 scorer's wrong
+    assert tl["labeled_ids"] >= mv["labeled_ids"] + 3, (tl, mv)
+    assert r["points3d_temporal"]["wrong"] == 0
+    assert r["points3d_temporal"]["points"] >= r["points3d"]["points"]
+
+
 def test_losses_account_for_every_visible_corner(heldout_capture):
     """suitcap.cnn.losses puts each visible corner in exactly one class, and its labeled class is the
     scorer's labeled fraction."""

@@ -290,6 +290,45 @@ def test_multiview_labels_are_scored_beside_the_images_labels(clean_capture, tmp
     assert E.evaluate(clean_capture, run)["labels_multiview"] is None
 
 
+def test_temporal_results_are_scored_beside_the_frames(clean_capture, tmp_path):
+    """``temporal/<f>.json`` (after the temporal propagation) gets its own label and 3D tables; a run without the
+    folder gives none; a malformed one names the file and field."""
+    cap = _load(os.path.join(clean_capture, "capture.json"))
+    run = tmp_path / "temporal"
+    n_vis = 0
+    for f in cap["frames"]:
+        frame_labels = {}
+        for cam in cap["cameras"]:
+            t = _load(os.path.join(clean_capture, "truth", "images", cam, f"{f:06d}.json"))
+            corners = [[*c["xy"], 1.0] for c in t["corners"]]
+            _dump(str(run / "images" / cam / f"{f:06d}.json"), {"corners": corners, "labels": [], "quads": []})
+            state = [c.get("state", "visible" if c["visible"] else "hidden") for c in t["corners"]]
+            vis = [i for i, st in enumerate(state) if st == "visible"]
+            n_vis += len(vis)
+            frame_labels[cam] = [[i, t["corners"][i]["id"]] for i in vis]
+        tf = _load(os.path.join(clean_capture, "truth", "frames", f"{f:06d}.json"))
+        _dump(str(run / "frames" / f"{f:06d}.json"), {"frame": f, "points": tf["corners"][:3], "labels": {}})
+        _dump(str(run / "temporal" / f"{f:06d}.json"), {"frame": f, "points": tf["corners"], "labels": frame_labels})
+    r = E.evaluate(clean_capture, run)
+    assert r["labels_multiview"]["labeled_ids"] == 0
+    tl, pt = r["labels_temporal"], r["points3d_temporal"]
+    assert tl["labeled_ids"] == tl["correct"] == n_vis and tl["wrong"] == 0 and tl["labeled_fraction"] == 1.0
+    assert pt["points"] > r["points3d"]["points"] == 3 * len(cap["frames"]) and pt["wrong"] == 0
+    assert "Labels after the temporal propagation" in E.format_table(r)
+    assert "3D after the temporal propagation" in E.format_table(r)
+    f0 = run / "temporal" / f"{cap['frames'][0]:06d}.json"
+    d = _load(f0)
+    d["labels"] = [1, 2]
+    _dump(str(f0), d)
+    with pytest.raises(E.EvalError, match=rf"{f0}.*labels"):
+        E.evaluate(clean_capture, run)
+    import shutil
+
+    shutil.rmtree(run / "temporal")
+    r = E.evaluate(clean_capture, run)
+    assert r["labels_temporal"] is None and r["points3d_temporal"] is None
+
+
 def test_match_points_greedy_one_to_one():
     rng = np.random.default_rng(3)
     truth = rng.uniform(0, 4000, size=(10000, 2))

@@ -9,7 +9,8 @@ glyph styles, cycling through the motions, runs the whole pipeline (``suitcap-ru
 given config) on each and scores it with ``suitcap eval``. Resumable: a capture whose
 ``eval.json`` exists is not redone. Prints per capture and in total: visible corners, labeled
 2D corners, wrong labels, the labeled fraction of visible corners, and the 3D points; with the config's
-``multiview.enabled``, the same for the labels after the multi-view check (the frames' ``labels``).
+``multiview.enabled``, the same for the labels after the multi-view check (the frames' ``labels``), and with
+``temporal.enabled`` after the temporal propagation (``temporal/<f>.json``, with its 3D points).
 Wrong labels are split as ``suitcap eval`` splits them: wrong ids (the claimed corner is not there),
 right ids where the truth calls the corner hidden, and mislocated ones (the claimed corner 1.5-3 px
 from the detection). Writes DIR/labelbench.json.
@@ -24,6 +25,8 @@ import time
 from pathlib import Path
 
 MOTIONS = ("yoga", "calisthenics", "walk", "gymnastics", "roll")
+# the label counts summed per stage (after the multi-view check, after the temporal propagation)
+STAGE_KEYS = ("labels", "labeled_ids", "wrong", "wrong_id", "wrong_near_invisible_truth", "wrong_mislocated")
 
 
 def run(
@@ -57,10 +60,11 @@ def run(
             )  # fmt: skip
             r = ev.evaluate(cap / "capture", cap / "run", c3d=None)
             lab = dict(r["labels"], wrong_list=r["labels"]["wrong_list"][:200])
-            mv = r.get("labels_multiview")
-            if mv is not None:
-                mv = dict(mv, wrong_list=mv["wrong_list"][:200])
-            rec = {"labels": lab, "labels_multiview": mv, "points3d": r["points3d"], "seed": seed}
+            rec = {"labels": lab, "points3d": r["points3d"], "seed": seed}
+            for stage in ("multiview", "temporal"):
+                st = r.get(f"labels_{stage}")
+                rec[f"labels_{stage}"] = None if st is None else dict(st, wrong_list=st["wrong_list"][:200])
+            rec["points3d_temporal"] = r.get("points3d_temporal")
             atomic_write_bytes(res, json.dumps(rec).encode())
         r = json.loads(res.read_text())
         lab, p3 = r["labels"], r["points3d"]
@@ -78,13 +82,14 @@ def run(
             "points_wrong": p3["wrong"],
             "wrong_list": lab["wrong_list"][:20],
         }
-        mv = r.get("labels_multiview")
-        if mv is not None:
-            row["multiview"] = {
-                k: mv[k] for k in ("labels", "labeled_ids", "wrong", "wrong_id", "wrong_near_invisible_truth",
-                                   "wrong_mislocated", "labeled_fraction")
-            }  # fmt: skip
-            row["multiview"]["wrong_list"] = mv["wrong_list"][:20]
+        for stage in ("multiview", "temporal"):
+            st = r.get(f"labels_{stage}")
+            if st is not None:
+                row[stage] = {k: st[k] for k in STAGE_KEYS + ("labeled_fraction",)}
+                row[stage]["wrong_list"] = st["wrong_list"][:20]
+        if r.get("points3d_temporal") is not None:
+            row["temporal"]["points"] = r["points3d_temporal"]["points"]
+            row["temporal"]["points_wrong"] = r["points3d_temporal"]["wrong"]
         rows.append(row)
         if progress:
             el = time.time() - t0
@@ -92,7 +97,8 @@ def run(
                 f"[labelbench] {k + 1}/{captures} seed {seed}: {row['labels']} labels, {row['wrong']} wrong "
                 f"({row['wrong_id']} wrong ids), "
                 f"labeled {row['labeled_fraction']:.3f}"
-                + _multiview_progress(row)
+                + _stage_progress(row, "multiview", "after the multi-view check")
+                + _stage_progress(row, "temporal", "after the temporal propagation")
                 + f"; {el:.0f} s, ETA {el / (k + 1) * (captures - k - 1):.0f} s",
                 file=sys.stderr,
                 flush=True,
@@ -112,21 +118,22 @@ def run(
         )  # fmt: skip
     }
     tot["labeled_fraction_mean"] = sum(r["labeled_fraction"] for r in rows) / max(len(rows), 1)
-    mv_rows = [r["multiview"] for r in rows if "multiview" in r]
-    if mv_rows and len(mv_rows) == len(rows):
-        keys = ("labels", "labeled_ids", "wrong", "wrong_id", "wrong_near_invisible_truth", "wrong_mislocated")
-        tot["multiview"] = {k: sum(r[k] for r in mv_rows) for k in keys}
+    for stage in ("multiview", "temporal"):
+        st_rows = [r[stage] for r in rows if stage in r]
+        if st_rows and len(st_rows) == len(rows):
+            keys = STAGE_KEYS + (("points", "points_wrong") if stage == "temporal" else ())
+            tot[stage] = {k: sum(r.get(k, 0) for r in st_rows) for k in keys}
     summary = {"config": str(config), "frames": frames, "captures": rows, "total": tot}
     atomic_write_bytes(out / "labelbench.json", json.dumps(summary, indent=1).encode())
     return summary
 
 
-def _multiview_progress(row: dict) -> str:
-    m = row.get("multiview")
+def _stage_progress(row: dict, stage: str, title: str) -> str:
+    m = row.get(stage)
     if m is None:
         return ""
     return (
-        f"; after the multi-view check {m['labels']} labels, {m['wrong']} wrong ({m['wrong_id']} wrong ids), "
+        f"; {title} {m['labels']} labels, {m['wrong']} wrong ({m['wrong_id']} wrong ids), "
         f"labeled {m['labeled_fraction']:.3f}"
     )
 
@@ -151,14 +158,16 @@ def main(argv=None) -> int:
         f"labeled fraction of visible corners {t['labeled_ids'] / max(t['visible'], 1):.4f} (per capture mean "
         f"{t['labeled_fraction_mean']:.4f}); 3D points {t['points']}, wrong {t['points_wrong']}"
     )
-    m = t.get("multiview")
-    if m:
-        print(
-            f"after the multi-view check: {m['labels']} labeled 2D corners, {m['wrong']} wrong labels (wrong ids "
-            f"{m['wrong_id']}, truth hidden there {m['wrong_near_invisible_truth']}, mislocated 1.5-3 px "
-            f"{m['wrong_mislocated']}), labeled fraction of visible corners "
-            f"{m['labeled_ids'] / max(t['visible'], 1):.4f}"
-        )
+    for stage, title in (("multiview", "after the multi-view check"), ("temporal", "after the temporal propagation")):
+        m = t.get(stage)
+        if m:
+            print(
+                f"{title}: {m['labels']} labeled 2D corners, {m['wrong']} wrong labels (wrong ids "
+                f"{m['wrong_id']}, truth hidden there {m['wrong_near_invisible_truth']}, mislocated 1.5-3 px "
+                f"{m['wrong_mislocated']}), labeled fraction of visible corners "
+                f"{m['labeled_ids'] / max(t['visible'], 1):.4f}"
+                + (f"; 3D points {m['points']}, wrong {m['points_wrong']}" if "points" in m else "")
+            )
     return 0
 
 
