@@ -235,3 +235,23 @@ def test_bad_input_is_a_clear_error(seq, tmp_path):
     )
     assert r.returncode == 2 and "no frames folder" in r.stderr, r.stderr
     assert not (tmp_path / "a.json").exists()
+
+
+def test_run_points_come_from_the_temporal_results_where_every_frame_has_one(tmp_path):
+    """A run with ``temporal/`` (the temporal label propagation) gives the body stage those points; a run whose
+    ``temporal/`` lacks a frame (an interrupted run) gives the frame results."""
+
+    def frame_file(path, f, ids):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pts = [{"id": i, "xyz_mm": [float(i), 0.0, 0.0]} for i in ids]
+        path.write_text(json.dumps({"frame": f, "points": pts}))
+
+    run = tmp_path / "run"
+    for f in (0, 1):
+        frame_file(run / "frames" / f"{f:06d}.json", f, [1, 2])
+    frame_file(run / "temporal" / "000000.json", 0, [1, 2, 3])
+    pts = reg_mod.load_run_points(run)
+    assert [len(i) for i in pts.ids] == [2, 2]
+    frame_file(run / "temporal" / "000001.json", 1, [1, 2, 3, 4])
+    pts = reg_mod.load_run_points(run)
+    assert pts.frames == [0, 1] and [len(i) for i in pts.ids] == [3, 4]

@@ -79,11 +79,15 @@ class SequencePoints:
 
 
 def load_run_points(run_dir, frames=None) -> SequencePoints:
-    """The labeled points of a ``suitcap-run`` folder (``frames/{frame:06d}.json``)."""
+    """The labeled points of a ``suitcap-run`` folder: ``temporal/{frame:06d}.json`` (after the temporal label
+    propagation) where the run has one for every frame, else ``frames/{frame:06d}.json``."""
     d = os.path.join(os.fspath(run_dir), "frames")
     if not os.path.isdir(d):
         raise RegistrationError(f"{d}: no frames folder (not a suitcap-run output)")
     names = sorted(n for n in os.listdir(d) if n.endswith(".json"))
+    t = os.path.join(os.fspath(run_dir), "temporal")
+    if names and os.path.isdir(t) and sorted(n for n in os.listdir(t) if n.endswith(".json")) == names:
+        d = t
     out = SequencePoints([], [], [], source=os.fspath(run_dir))
     for n in names:
         path = os.path.join(d, n)
