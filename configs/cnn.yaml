@@ -74,14 +74,16 @@ multiview:
   complete_rounds: 0
 # Then labels are carried between frames: a corner with a point in a frame up to `window` away but none in this one
 # is predicted by the rigid motion of its neighbours, found in the images (search_px) and triangulated (max_px);
-# the multi-view check then runs again with the new points. Results: temporal/<f>.json, and the C3D takes their
-# points (docs/cnn.md "Temporal label propagation"; labelbench, session 21: labeled fraction 0.888 -> 0.899, wrong
-# ids 6 -> 5, 3% more 3D points, none wrong; thresholds chosen on other captures, seeds 6001-6004).
+# the multi-view check then runs again with the new points; and a camera that labeled a corner in those frames
+# labels the detection at its point's projection here (same_camera_px). Results: temporal/<f>.json, and the C3D
+# takes their points (docs/cnn.md "Temporal label propagation"; labelbench, session 21: labeled fraction 0.888 ->
+# 0.904, wrong ids 6 -> 5, 3% more 3D points, none wrong; thresholds chosen on other captures, seeds 6001-6004).
 temporal:
   enabled: true
   window: 2
   search_px: 1.0
   max_px: 0.5
+  same_camera_px: 0.5
 inpainter:
   plugin: none
 image:

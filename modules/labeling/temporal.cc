@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <unordered_map>
 #include <unordered_set>
 
@@ -11,6 +12,7 @@
 namespace suitcap {
 
 using labeling_internal::CameraCentres;
+using labeling_internal::Contains;
 using labeling_internal::InsideMargin;
 using labeling_internal::PlaneNormal;
 
@@ -51,6 +53,10 @@ bool TemporalOptions::Check(std::string* error) const {
     *error = "'max_error_mm': must be > 0";
     return false;
   }
+  if (!(same_camera_px >= 0 && same_camera_px <= isolation_px)) {
+    *error = "'same_camera_px': must be in [0, isolation_px] (0: off)";
+    return false;
+  }
   return true;
 }
 
@@ -71,8 +77,11 @@ OptionBinder<TemporalOptions> TemporalOptions::Binder() {
       .Add("min_neighbours", &TemporalOptions::min_neighbours,
            "... with at least this many grid neighbours projecting onto other detections at its offset (0-4)")
       .Add("max_px", &TemporalOptions::max_px, "a propagated point's largest mean reprojection error")
-      .Add("max_error_mm", &TemporalOptions::max_error_mm,
-           "... and its largest distance from the prediction");
+      .Add("max_error_mm", &TemporalOptions::max_error_mm, "... and its largest distance from the prediction")
+      .Add(
+          "same_camera_px", &TemporalOptions::same_camera_px,
+          "a camera that labeled an id in a nearby frame labels the detection within this many pixels of its "
+          "point's projection here, alone within isolation_px (0: off)");
   return b;
 }
 
@@ -84,6 +93,7 @@ TemporalCounts& TemporalCounts::operator+=(const TemporalCounts& o) {
   points_added += o.points_added;
   labels_added += o.labels_added;
   check_added += o.check_added;
+  seen_added += o.seen_added;
   return *this;
 }
 
@@ -246,6 +256,62 @@ CompletionProposals ProposeFromOtherFrames(const Rig& rig,
     }
   }
   return out;
+}
+
+int LabelSeenBefore(const Rig& rig, const std::vector<Point3>& points, const std::vector<std::set<int>>& seen,
+                    const TemporalOptions& opt, const MultiviewOptions& mv, std::vector<ViewLabels>* views) {
+  if (!(opt.same_camera_px > 0)) return 0;
+  const std::vector<Eigen::Vector3d> centers = CameraCentres(rig);
+  int added = 0;
+  for (size_t v = 0; v < views->size() && v < seen.size(); ++v) {
+    ViewLabels& view = (*views)[v];
+    const Camera& cam = rig[view.camera];
+    const std::vector<Corner>& det = *view.corners;
+    std::unordered_set<int> labeled_det, labeled_id;
+    for (const auto& [d, id] : view.labels) {
+      labeled_det.insert(d);
+      labeled_id.insert(id);
+    }
+    std::vector<Eigen::Vector2d> uv(points.size(),
+                                    Eigen::Vector2d::Constant(std::numeric_limits<double>::quiet_NaN()));
+    std::vector<double> depth(points.size());
+    for (size_t i = 0; i < points.size(); ++i) {
+      Eigen::Vector2d u;
+      if (cam.Project(points[i].xyz_mm, &u) && u.allFinite()) uv[i] = u;
+      depth[i] = (points[i].xyz_mm - centers[view.camera]).norm();
+    }
+    std::map<int, std::vector<int>> proposals;  // detection -> ids
+    for (size_t i = 0; i < points.size(); ++i) {
+      const Point3& p = points[i];
+      if (!seen[v].count(p.corner_id) || labeled_id.count(p.corner_id)) continue;
+      if (Contains(p.rejected_cameras, view.camera) || !uv[i].allFinite()) continue;
+      if (!InsideMargin(uv[i].x(), uv[i].y(), cam.width(), cam.height(), mv.border_px)) continue;
+      int best = -1, within = 0;
+      double best_d = std::numeric_limits<double>::infinity();
+      for (size_t j = 0; j < det.size(); ++j) {
+        const double d = std::hypot(det[j].x - uv[i].x(), det[j].y - uv[i].y());
+        if (d <= opt.isolation_px) ++within;
+        if (d < best_d) {
+          best_d = d;
+          best = static_cast<int>(j);
+        }
+      }
+      if (best < 0 || within != 1 || !(best_d <= opt.same_camera_px) || labeled_det.count(best)) continue;
+      const Eigen::Vector2d at(det[best].x, det[best].y);
+      bool hidden = false;
+      for (size_t k = 0; k < points.size() && !hidden; ++k)
+        hidden =
+            uv[k].allFinite() && (uv[k] - at).norm() <= mv.drop_px && depth[k] < depth[i] - mv.occluder_mm;
+      if (!hidden) proposals[best].push_back(p.corner_id);
+    }
+    for (const auto& [j, ids] : proposals) {
+      if (ids.size() != 1) continue;
+      view.labels.emplace_back(j, ids[0]);
+      ++added;
+    }
+    std::sort(view.labels.begin(), view.labels.end());
+  }
+  return added;
 }
 
 }  // namespace suitcap

@@ -17,11 +17,16 @@
 //   * candidates from at least two cameras are triangulated by the configured triangulator; a point from at
 //     least two cameras with a mean reprojection error of at most `max_px` within `max_error_mm` of the
 //     prediction labels its cameras' detections (AcceptProposedPoints).
-// The frame then goes through the multi-view check again with its new points, and is triangulated again.
-// Each frame uses its neighbours' results of the frame task, never their propagated ones, so the frames can
-// be propagated in any order, in parallel and again with the same result.
+// The frame then goes through the multi-view check again with its new points. Last, with `same_camera_px` >
+// 0, a camera that labeled an id in a source frame but not in this one labels the detection nearest the
+// projection of the id's point here, within `same_camera_px`, alone within `isolation_px`, unlabeled,
+// `border_px` inside the image and not behind a nearer point (LabelSeenBefore): the corner was this camera's
+// a moment ago, so the multi-view check's grid-neighbour test is not asked for. The frame is triangulated
+// again. Each frame uses its neighbours' results of the frame task, never their propagated ones, so the
+// frames can be propagated in any order, in parallel and again with the same result.
 #pragma once
 
+#include <set>
 #include <string>
 #include <vector>
 
@@ -43,6 +48,7 @@ struct TemporalOptions {
   int min_neighbours = 1;
   double max_px = 0.5;
   double max_error_mm = 8;
+  double same_camera_px = 0;
 
   bool Check(std::string* error) const;
   static OptionBinder<TemporalOptions> Binder();
@@ -56,6 +62,7 @@ struct TemporalCounts {
   int points_added = 0;  // triangulated and accepted
   int labels_added = 0;  // labels those points gave
   int check_added = 0;   // labels the multi-view check then added from the new points
+  int seen_added = 0;    // labels of ids the camera labeled in a source frame (LabelSeenBefore)
 
   TemporalCounts& operator+=(const TemporalCounts& o);
 };
@@ -69,5 +76,11 @@ CompletionProposals ProposeFromOtherFrames(const Rig& rig,
                                            const std::vector<ViewLabels>& views,
                                            const TemporalOptions& options, const MultiviewOptions& multiview,
                                            TemporalCounts* counts);
+
+// The last step above: `seen[v]` holds the ids `views[v]`'s camera labeled in the source frames. Returns the
+// labels added.
+int LabelSeenBefore(const Rig& rig, const std::vector<Point3>& points, const std::vector<std::set<int>>& seen,
+                    const TemporalOptions& options, const MultiviewOptions& multiview,
+                    std::vector<ViewLabels>* views);
 
 }  // namespace suitcap

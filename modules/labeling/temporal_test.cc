@@ -5,6 +5,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <set>
 
 #include "camera/testing.h"
 #include "labeling/testing.h"
@@ -286,6 +287,52 @@ TEST(Temporal, ALabelOnlyOneCameraGaveIsACandidate) {
   EXPECT_EQ(std::count(views[0].labels.begin(), views[0].labels.end(), std::make_pair(5, 5)), 1);
 }
 
+TEST(Temporal, ACameraThatLabeledTheCornerInANearbyFrameLabelsItAtThePointsProjection) {
+  const Rig rig = MakeRig();
+  const std::vector<Point3> pts = Moved(SourcePoints());
+  TemporalOptions opt;
+  opt.same_camera_px = 0.5;
+  MultiviewOptions mv;
+  auto run = [&](std::vector<Corner> det, const std::vector<Point3>& points, const std::set<int>& seen) {
+    std::vector<ViewLabels> views(1);
+    views[0].camera = 2;
+    views[0].corners = &det;
+    for (int id = 0; id < 16; ++id)
+      if (id != 5) views[0].labels.emplace_back(id, id);
+    const int added = LabelSeenBefore(rig, points, {seen}, opt, mv, &views);
+    EXPECT_EQ(views[0].labels.size(), 15u + added);
+    if (added == 1) {
+      EXPECT_TRUE(std::binary_search(views[0].labels.begin(), views[0].labels.end(), std::make_pair(5, 5)));
+    }
+    return added;
+  };
+  const std::vector<Corner> det = Detections(rig, 2, pts);
+  EXPECT_EQ(run(det, pts, {5}), 1);
+  EXPECT_EQ(run(det, pts, {4, 6}), 0);  // this camera did not label corner 5 in the source frames
+  opt.same_camera_px = 0;               // off
+  EXPECT_EQ(run(det, pts, {5}), 0);
+  opt.same_camera_px = 0.5;
+  {
+    auto off = det;
+    off[5].x += 0.5;  // 0.6 px from the projection
+    EXPECT_EQ(run(off, pts, {5}), 0);
+    auto crowded = det;
+    crowded.push_back({det[5].x + 4, det[5].y, 0.9});  // within isolation_px
+    EXPECT_EQ(run(crowded, pts, {5}), 0);
+  }
+  {
+    auto rejected = pts;
+    rejected[5].rejected_cameras = {2};  // the triangulator rejected camera 2 for this point
+    EXPECT_EQ(run(det, rejected, {5}), 0);
+    auto hidden = pts;
+    Point3 occluder;
+    occluder.corner_id = 99;
+    occluder.xyz_mm = pts[5].xyz_mm + 100 * (rig[2].CenterInWorld() - pts[5].xyz_mm).normalized();
+    hidden.push_back(occluder);
+    EXPECT_EQ(run(det, hidden, {5}), 0);
+  }
+}
+
 TEST(Temporal, OptionsAreChecked) {
   std::string err;
   TemporalOptions o;
@@ -305,6 +352,10 @@ TEST(Temporal, OptionsAreChecked) {
   o.max_error_mm = std::nan("");
   EXPECT_FALSE(o.Check(&err));
   EXPECT_NE(err.find("max_error_mm"), std::string::npos);
+  o = TemporalOptions();
+  o.same_camera_px = o.isolation_px + 1;
+  EXPECT_FALSE(o.Check(&err));
+  EXPECT_NE(err.find("same_camera_px"), std::string::npos);
 }
 
 }  // namespace

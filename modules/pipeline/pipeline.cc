@@ -14,6 +14,7 @@
 #include <numeric>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <set>
 #include <thread>
 
 #include "image/image_io.h"
@@ -187,10 +188,20 @@ FrameResult Pipeline::PropagateFrame(Triangulator& triangulator, const Rig& rig,
     tc.labels_added =
         AcceptProposedPoints(prop, tri, config_.temporal.max_px, &fr.points, &views, &tc.points_added);
   }
-  if (tc.points_added > 0) {
-    // The new points label the cameras that did not see them yet; then the frame is triangulated again.
-    MultiviewCounts mc = CheckLabelsAcrossViews(rig, neighbours, fr.points, mo, &views);
-    tc.check_added = mc.added;
+  // The new points label the cameras that did not see them yet.
+  if (tc.points_added > 0)
+    tc.check_added = CheckLabelsAcrossViews(rig, neighbours, fr.points, mo, &views).added;
+  if (config_.temporal.same_camera_px > 0) {
+    std::vector<std::set<int>> seen(views.size());
+    for (size_t v = 0; v < views.size(); ++v)
+      for (const FrameResult* s : sources)
+        for (const auto& [cam, labels] : s->view_labels)
+          if (cam == views[v].camera)
+            for (const auto& [det, id] : labels) seen[v].insert(id);
+    tc.seen_added = LabelSeenBefore(rig, fr.points, seen, config_.temporal, mo, &views);
+  }
+  if (tc.points_added > 0 || tc.seen_added > 0) {
+    // The frame is triangulated again; the labels of cameras a point rejects are dropped.
     const std::vector<Observation> obs = ObservationsOf(views);
     fr.num_observations = static_cast<int>(obs.size());
     fr.points = triangulator.Triangulate(rig, obs);
@@ -358,10 +369,11 @@ std::string FrameResultToJson(const FrameResult& r, const Rig& rig, const std::s
   }
   if (r.temporal) {
     const TemporalCounts& c = r.temporal_counts;
-    j["temporal"] = {
-        {"sources", r.temporal_sources},  {"predicted", c.predicted},     {"few_support", c.few_support},
-        {"bad_fit", c.bad_fit},           {"proposed", c.proposed},       {"points_added", c.points_added},
-        {"labels_added", c.labels_added}, {"check_added", c.check_added}, {"ms", Round(r.temporal_ms, 1e3)}};
+    j["temporal"] = {{"sources", r.temporal_sources},  {"predicted", c.predicted},
+                     {"few_support", c.few_support},   {"bad_fit", c.bad_fit},
+                     {"proposed", c.proposed},         {"points_added", c.points_added},
+                     {"labels_added", c.labels_added}, {"check_added", c.check_added},
+                     {"seen_added", c.seen_added},     {"ms", Round(r.temporal_ms, 1e3)}};
   }
   return j.dump(1) + "\n";
 }
@@ -642,7 +654,8 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
     temporal_ms += fr.temporal_ms;
     for (const auto& [cam, ls] : fr.view_labels) s.temporal_labels += ls.size();
     s.temporal_points_added += fr.temporal_counts.points_added;
-    s.temporal_labels_added += fr.temporal_counts.labels_added + fr.temporal_counts.check_added;
+    s.temporal_labels_added +=
+        fr.temporal_counts.labels_added + fr.temporal_counts.check_added + fr.temporal_counts.seen_added;
   }
   for (const FrameResult& fr : final_results) s.points += fr.points.size();
   for (const FrameResult& fr : frame_results) {

@@ -473,7 +473,14 @@ def test_temporal_propagation_carries_labels_between_the_frames_of_a_heldout_cap
     for name, sources in zip(frames, ([1], [0]), strict=True):
         t = json.loads((runs[0] / "temporal" / name).read_text())
         assert t["format"] == "suitcap.temporal-result" and t["temporal"]["sources"] == sources
-        assert set(t["temporal"]) >= {"predicted", "proposed", "points_added", "labels_added", "check_added"}
+        assert set(t["temporal"]) >= {
+            "predicted",
+            "proposed",
+            "points_added",
+            "labels_added",
+            "check_added",
+            "seen_added",
+        }
         again = json.loads((runs[1] / "temporal" / name).read_text())
         assert again["labels"] == t["labels"] and again["points"] == t["points"]
     r = ev.evaluate(cap, runs[0], c3d=None)
