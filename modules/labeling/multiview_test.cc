@@ -13,43 +13,16 @@ namespace suitcap {
 namespace {
 
 using test_util::GridSuit;  // five code squares; no black square has four white edges
-using test_util::LookAt;
 
-// Cameras 0-2 in front of the grid (z < 0), camera 3 behind it.
+using test_util::GridPoints;  // the grid on the plane z = 0, 24 mm squares, triangulated from cameras 0 and 1
+
 Rig MakeRig() {
-  std::vector<Camera> cams;
-  const Eigen::Vector3d centres[4] = {{-400, 0, -1200}, {400, 50, -1200}, {0, -300, -1100}, {0, 0, 1200}};
-  for (int i = 0; i < 4; ++i)
-    cams.push_back(Camera::FromParameters("cam" + std::to_string(i), "LENSMODEL_PINHOLE",
-                                          {2000, 2000, 639.5, 479.5}, LookAt(centres[i], {0, 0, 0}), 1280,
-                                          960));
-  return Rig(std::move(cams));
-}
-
-// The grid on the plane z = 0, 24 mm squares, triangulated from cameras 0 and 1.
-std::vector<Point3> GridPoints() {
-  std::vector<Point3> pts;
-  for (int id = 0; id < 16; ++id) {
-    Point3 p;
-    p.corner_id = id;
-    p.xyz_mm = Eigen::Vector3d(24.0 * (id % 4) - 36, 24.0 * (id / 4) - 36, 0);
-    p.cameras = {0, 1};
-    p.residuals_px = {0.1, 0.1};
-    pts.push_back(p);
-  }
-  return pts;
-}
+  return test_util::GridRig();
+}  // cameras 0-2 in front of the grid (z < 0), camera 3 behind it
 
 // Detections at every point's projection into `camera`, 0.1 px off, plus a stray one.
 std::vector<Corner> Detections(const Rig& rig, int camera, const std::vector<Point3>& pts) {
-  std::vector<Corner> det;
-  for (const Point3& p : pts) {
-    Eigen::Vector2d q;
-    EXPECT_TRUE(rig[camera].Project(p.xyz_mm, &q));
-    det.push_back({q.x() + 0.1, q.y() - 0.05, 0.9});
-  }
-  det.push_back({20, 20, 0.9});
-  return det;
+  return test_util::GridDetections(rig, camera, pts);
 }
 
 TEST(Multiview, LabelsTheDetectionsAtThePointsProjectionsWhereTheGridAgrees) {

@@ -14,32 +14,13 @@ namespace suitcap {
 namespace {
 
 using test_util::GridSuit;  // a 4 x 4 grid of corners, five code squares
-using test_util::LookAt;
 
-// Cameras 0-2 in front of the grid (z < 0), camera 3 behind it.
 Rig MakeRig() {
-  std::vector<Camera> cams;
-  const Eigen::Vector3d centres[4] = {{-400, 0, -1200}, {400, 50, -1200}, {0, -300, -1100}, {0, 0, 1200}};
-  for (int i = 0; i < 4; ++i)
-    cams.push_back(Camera::FromParameters("cam" + std::to_string(i), "LENSMODEL_PINHOLE",
-                                          {2000, 2000, 639.5, 479.5}, LookAt(centres[i], {0, 0, 0}), 1280,
-                                          960));
-  return Rig(std::move(cams));
-}
+  return test_util::GridRig();
+}  // cameras 0-2 in front of the grid (z < 0), camera 3 behind it
 
 // The grid (24 mm squares) in the source frame: on the plane z = 0, seen by cameras 0 and 1.
-std::vector<Point3> SourcePoints() {
-  std::vector<Point3> pts;
-  for (int id = 0; id < 16; ++id) {
-    Point3 p;
-    p.corner_id = id;
-    p.xyz_mm = Eigen::Vector3d(24.0 * (id % 4) - 36, 24.0 * (id / 4) - 36, 0);
-    p.cameras = {0, 1};
-    p.residuals_px = {0.1, 0.1};
-    pts.push_back(p);
-  }
-  return pts;
-}
+std::vector<Point3> SourcePoints() { return test_util::GridPoints(); }
 
 // The motion from the source frame to this one: turned 6 degrees about y, moved 12 mm.
 Eigen::Vector3d Move(const Eigen::Vector3d& x) {
@@ -54,14 +35,7 @@ std::vector<Point3> Moved(const std::vector<Point3>& src) {
 
 // Detections at the projections into `camera` (0.1 px off), plus a stray one.
 std::vector<Corner> Detections(const Rig& rig, int camera, const std::vector<Point3>& pts) {
-  std::vector<Corner> det;
-  for (const Point3& p : pts) {
-    Eigen::Vector2d q;
-    EXPECT_TRUE(rig[camera].Project(p.xyz_mm, &q));
-    det.push_back({q.x() + 0.1, q.y() - 0.05, 0.9});
-  }
-  det.push_back({20, 20, 0.9});
-  return det;
+  return test_util::GridDetections(rig, camera, pts);
 }
 
 // This frame: the moved grid without corners 5 and 6 (no camera labeled them), seen by `cameras`.
