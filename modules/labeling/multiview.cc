@@ -365,19 +365,12 @@ CompletionProposals ProposeCompletedCorners(const Rig& rig, const Suit& suit,
       if (cam.Project(X + side * normal.cross(along).normalized(), &u3))
         side_px = std::min(side_px, (u3 - u).norm());
       if (!(side_px > 2)) continue;
-      int best = -1, within = 0;
-      double best_d = std::numeric_limits<double>::infinity();
-      for (size_t j = 0; j < det.size(); ++j) {
-        const double d = std::hypot(det[j].x - u.x(), det[j].y - u.y());
-        if (d <= opt.complete_isolation * side_px) ++within;
-        if (d < best_d) {
-          best_d = d;
-          best = static_cast<int>(j);
-        }
-      }
-      if (best < 0 || within != 1 || !(best_d <= opt.complete_tolerance * side_px)) continue;
-      if (labeled_det[v].count(best)) continue;
-      found.emplace_back(static_cast<int>(v), best);
+      const labeling_internal::Nearest near =
+          labeling_internal::NearestDetection(det, u, opt.complete_isolation * side_px);
+      if (near.index < 0 || near.within != 1 || !(near.distance <= opt.complete_tolerance * side_px))
+        continue;
+      if (labeled_det[v].count(near.index)) continue;
+      found.emplace_back(static_cast<int>(v), near.index);
     }
     if (found.size() < 2) continue;
     for (const auto& [v, d] : found) {

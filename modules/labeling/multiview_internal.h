@@ -4,9 +4,12 @@
 #include <Eigen/Core>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <cmath>
+#include <limits>
 #include <vector>
 
 #include "camera/camera.h"
+#include "stages/types.h"
 
 namespace suitcap::labeling_internal {
 
@@ -40,6 +43,26 @@ inline bool PlaneNormal(const std::vector<Eigen::Vector3d>& pts, const Eigen::Ve
   *n = es.eigenvectors().col(0).normalized();
   if (n->dot(towards) < 0) *n = -*n;
   return true;
+}
+
+// The detection nearest `at` (index -1 if there is none), its distance, and how many detections lie within
+// `radius` of `at` (1: the nearest stands alone there).
+struct Nearest {
+  int index = -1;
+  double distance = std::numeric_limits<double>::infinity();
+  int within = 0;
+};
+inline Nearest NearestDetection(const std::vector<Corner>& det, const Eigen::Vector2d& at, double radius) {
+  Nearest n;
+  for (size_t j = 0; j < det.size(); ++j) {
+    const double d = std::hypot(det[j].x - at.x(), det[j].y - at.y());
+    if (d <= radius) ++n.within;
+    if (d < n.distance) {
+      n.distance = d;
+      n.index = static_cast<int>(j);
+    }
+  }
+  return n;
 }
 
 }  // namespace suitcap::labeling_internal

@@ -14,6 +14,8 @@ namespace suitcap {
 using labeling_internal::CameraCentres;
 using labeling_internal::Contains;
 using labeling_internal::InsideMargin;
+using labeling_internal::Nearest;
+using labeling_internal::NearestDetection;
 using labeling_internal::PlaneNormal;
 
 bool TemporalOptions::Check(std::string* error) const {
@@ -199,17 +201,11 @@ CompletionProposals ProposeFromOtherFrames(const Rig& rig,
         Eigen::Vector2d u;
         if (!cam.Project(X, &u) || !u.allFinite()) continue;
         if (!InsideMargin(u.x(), u.y(), cam.width(), cam.height(), mv.border_px)) continue;
-        int best = -1, within = 0;
-        double best_d = std::numeric_limits<double>::infinity();
-        for (size_t j = 0; j < det.size(); ++j) {
-          const double d = std::hypot(det[j].x - u.x(), det[j].y - u.y());
-          if (d <= opt.isolation_px) ++within;
-          if (d < best_d) {
-            best_d = d;
-            best = static_cast<int>(j);
-          }
-        }
-        if (best < 0 || within != 1 || !(best_d <= opt.search_px) || vs[v].labeled_det.count(best)) continue;
+        const Nearest near = NearestDetection(det, u, opt.isolation_px);
+        const int best = near.index;
+        if (best < 0 || near.within != 1 || !(near.distance <= opt.search_px) ||
+            vs[v].labeled_det.count(best))
+          continue;
         const Eigen::Vector2d at(det[best].x, det[best].y);
         // The neighbours' projections, moved by the candidate's offset, land on other detections.
         if (opt.min_neighbours > 0) {
@@ -286,17 +282,10 @@ int LabelSeenBefore(const Rig& rig, const std::vector<Point3>& points, const std
       if (!seen[v].count(p.corner_id) || labeled_id.count(p.corner_id)) continue;
       if (Contains(p.rejected_cameras, view.camera) || !uv[i].allFinite()) continue;
       if (!InsideMargin(uv[i].x(), uv[i].y(), cam.width(), cam.height(), mv.border_px)) continue;
-      int best = -1, within = 0;
-      double best_d = std::numeric_limits<double>::infinity();
-      for (size_t j = 0; j < det.size(); ++j) {
-        const double d = std::hypot(det[j].x - uv[i].x(), det[j].y - uv[i].y());
-        if (d <= opt.isolation_px) ++within;
-        if (d < best_d) {
-          best_d = d;
-          best = static_cast<int>(j);
-        }
-      }
-      if (best < 0 || within != 1 || !(best_d <= opt.same_camera_px) || labeled_det.count(best)) continue;
+      const Nearest near = NearestDetection(det, uv[i], opt.isolation_px);
+      const int best = near.index;
+      if (best < 0 || near.within != 1 || !(near.distance <= opt.same_camera_px) || labeled_det.count(best))
+        continue;
       const Eigen::Vector2d at(det[best].x, det[best].y);
       bool hidden = false;
       for (size_t k = 0; k < points.size() && !hidden; ++k)

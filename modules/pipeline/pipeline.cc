@@ -192,12 +192,12 @@ FrameResult Pipeline::PropagateFrame(Triangulator& triangulator, const Rig& rig,
   if (tc.points_added > 0)
     tc.check_added = CheckLabelsAcrossViews(rig, neighbours, fr.points, mo, &views).added;
   if (config_.temporal.same_camera_px > 0) {
-    std::vector<std::set<int>> seen(views.size());
-    for (size_t v = 0; v < views.size(); ++v)
-      for (const FrameResult* s : sources)
-        for (const auto& [cam, labels] : s->view_labels)
-          if (cam == views[v].camera)
-            for (const auto& [det, id] : labels) seen[v].insert(id);
+    std::map<int, std::set<int>> seen_by_camera;  // Rig index -> the ids it labeled in the sources
+    for (const FrameResult* s : sources)
+      for (const auto& [cam, labels] : s->view_labels)
+        for (const auto& [det, id] : labels) seen_by_camera[cam].insert(id);
+    std::vector<std::set<int>> seen;
+    for (const ViewLabels& v : views) seen.push_back(seen_by_camera[v.camera]);
     tc.seen_added = LabelSeenBefore(rig, fr.points, seen, config_.temporal, mo, &views);
   }
   if (tc.points_added > 0 || tc.seen_added > 0) {
