@@ -69,6 +69,12 @@ triangulator:
 # wrong ids, 3% more 3D points).
 multiview:
   enabled: true
+  # Reading across cameras: a square read unsure in one camera (no read around it agreed) and read the same on the
+  # same square in another (each corner within read_max_px of its two rays' meeting point) labels its corners, when
+  # the frame's points confirm it: its ids' points where its corners meet, no other point there, and at least one
+  # grid neighbour a side away (docs/cnn.md "Reading across cameras"; session 22: labeled fraction after the temporal
+  # stage 0.904 -> 0.912 on labelbench, 0.912 -> 0.919 on new captures, seeds 7001-7004; wrong ids unchanged).
+  read_across: true
   overrule: true
   drop_unverified: false
   complete_rounds: 0

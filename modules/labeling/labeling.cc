@@ -438,6 +438,13 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
   for (const Pending& p : pending) {
     out.counts.unconfirmed_reads += p.was_read && !p.taken;
     out.counts.misread_squares += p.was_read && p.taken && !p.read;
+    if (p.taken) continue;
+    AcceptedQuad q;
+    q.code = p.was_read ? p.result->code : std::string();
+    q.confidence = p.result->confidence;
+    q.candidate = p.result->candidate;
+    q.corners = corners_of(p.result->candidate, p.result->orientation);
+    out.unsure.push_back(q);
   }
 
   std::set<int> skewed;  // detections labeled by one skewed quad alone

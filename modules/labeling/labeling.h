@@ -129,6 +129,11 @@ struct LabelingResult {
   // Completed detections -> the side of the square that completed them (for DropAsymmetricLabels; not
   // written to images/*.json).
   std::map<int, double> completed_side;
+  // The valid squares that labeled nothing: unsure reads the topology did not confirm (code, confidence)
+  // and squares the classifier could not read (empty code), corners clockwise from the code's top-left as
+  // the classifier turned them (source kRead). Another camera's view of the same square may read them
+  // (docs/cnn.md "Reading across cameras").
+  std::vector<AcceptedQuad> unsure;
 };
 
 // `corners` (the detections the candidates index) is needed only by max_skew and square completion.

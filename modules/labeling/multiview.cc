@@ -62,6 +62,18 @@ bool MultiviewOptions::Check(std::string* error) const {
     *error = "'complete_max_error': must be in (0, 1)";
     return false;
   }
+  if (!(read_max_px > 0)) {
+    *error = "'read_max_px': must be > 0";
+    return false;
+  }
+  if (read_min_support < 0 || read_min_support > 16) {
+    *error = "'read_min_support': must be in [0, 16]";
+    return false;
+  }
+  if (read_unread && !read_across) {
+    *error = "'read_unread': needs read_across";
+    return false;
+  }
   if (!(border_px >= 0)) {
     *error = "'border_px': must be >= 0";
     return false;
@@ -106,7 +118,21 @@ OptionBinder<MultiviewOptions> MultiviewOptions::Binder() {
       .Add("complete_max_px", &MultiviewOptions::complete_max_px,
            "... a completed point's largest mean reprojection error")
       .Add("complete_max_error", &MultiviewOptions::complete_max_error,
-           "... and its largest distance from the prediction, as a part of the square's side");
+           "... and its largest distance from the prediction, as a part of the square's side")
+      .Add("read_across", &MultiviewOptions::read_across,
+           "before triangulating, an unsure read that another camera reads the same on the same square "
+           "(every corner within read_max_px of the rays' meeting point) labels its corners")
+      .Add("read_max_px", &MultiviewOptions::read_max_px,
+           "... the largest distance of a corner from the projection of its two rays' meeting point")
+      .Add("read_unread", &MultiviewOptions::read_unread,
+           "... and a code read in one camera labels the one unread valid square of another camera that "
+           "matches it (needs read_across)")
+      .Add("read_min_support", &MultiviewOptions::read_min_support,
+           "... a square read across cameras labels only when the frame's points agree with it (its ids' "
+           "points "
+           "where its corners meet, no other point there, its corners' grid neighbours a side away) and at "
+           "least "
+           "this many grid neighbours have points");
   return b;
 }
 
@@ -120,6 +146,12 @@ MultiviewCounts& MultiviewCounts::operator+=(const MultiviewCounts& o) {
   dropped_overruled += o.dropped_overruled;
   completed_points += o.completed_points;
   completed_labels += o.completed_labels;
+  read_codes += o.read_codes;
+  read_labels += o.read_labels;
+  read_split += o.read_split;
+  read_refused += o.read_refused;
+  read_unread += o.read_unread;
+  read_unfit += o.read_unfit;
   return *this;
 }
 

@@ -61,6 +61,14 @@ struct MultiviewOptions {
   double complete_isolation = 0.5;
   double complete_max_px = 0.5;
   double complete_max_error = 0.25;
+  // Reading across cameras (labeling/crossread.h), after the first triangulation: unsure reads of one
+  // square in two cameras, each corner within `read_max_px` of the two rays' meeting point, label it when
+  // the frame's points agree (at least `read_min_support` grid neighbours a side away); with
+  // `read_unread`, a code read in one camera also labels the matching unread square of another.
+  bool read_across = false;
+  double read_max_px = 0.5;
+  bool read_unread = false;
+  int read_min_support = 1;
 
   bool Check(std::string* error) const;
   static OptionBinder<MultiviewOptions> Binder();
@@ -83,6 +91,12 @@ struct MultiviewCounts {
   int dropped_overruled = 0;     // ... and a point of another id is seen at its detection (overrule)
   int completed_points = 0;      // points that square completion in 3D added
   int completed_labels = 0;      // ... and the labels they gave
+  int read_codes = 0;            // codes read across cameras (read_across)
+  int read_labels = 0;           // ... the labels they added
+  int read_split = 0;            // codes left alone: two squares read as one code
+  int read_refused = 0;          // sightings whose labels contradicted their image's labels
+  int read_unread = 0;           // unread squares labeled by another camera's read (read_unread)
+  int read_unfit = 0;            // squares read across cameras that the frame's points do not confirm
 
   MultiviewCounts& operator+=(const MultiviewCounts& o);
 };

@@ -212,6 +212,12 @@ TEST(PipelineConfig, BadModuleValuesNameFileBlockAndKey) {
   EXPECT_TRUE(Contains(m, "test.yaml: multiview: option 'enabled'"));
   m = ErrorOf([] { Parse(kConfig, {"multiview.complete_rounds=99"}); });
   EXPECT_TRUE(Contains(m, "multiview: option 'complete_rounds'"));
+  m = ErrorOf([] { Parse(kConfig, {"multiview.read_max_px=0"}); });
+  EXPECT_TRUE(Contains(m, "test.yaml: multiview: option 'read_max_px'")) << m;
+  m = ErrorOf([] { Parse(kConfig, {"multiview.read_unread=true"}); });
+  EXPECT_TRUE(Contains(m, "read_unread")) << m;
+  EXPECT_TRUE(Contains(m, "needs read_across")) << m;
+  EXPECT_FALSE(Parse(kConfig, {}).multiview.read_across);
   m = ErrorOf([] { Parse(kConfig, {"temporal.window=0"}); });
   EXPECT_TRUE(Contains(m, "test.yaml: temporal: option 'window'"));
   m = ErrorOf([] { Parse(kConfig, {"temporal.max_error_mm=nan"}); });

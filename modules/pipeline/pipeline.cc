@@ -18,6 +18,7 @@
 #include <thread>
 
 #include "image/image_io.h"
+#include "labeling/crossread.h"
 #include "util/atomic_file.h"
 #include "util/error.h"
 #include "util/progress.h"
@@ -134,6 +135,22 @@ FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
     const MultiviewOptions& mo = config_.multiview;
     const auto neighbours = GridNeighbours(*suit);
     MultiviewCounts& mc = fr.multiview_counts;
+    if (mo.read_across) {
+      std::vector<ViewQuads> quads;
+      for (const ImageResult* img : images) quads.push_back({img->labeling.quads, img->labeling.unsure});
+      CrossReadOptions ro;
+      ro.max_px = mo.read_max_px;
+      ro.unread = mo.read_unread;
+      ro.min_support = mo.read_min_support;
+      const CrossReadCounts c = ReadAcrossViews(rig, *suit, neighbours, fr.points, quads, ro, &views);
+      mc.read_codes = c.codes;
+      mc.read_labels = c.labels;
+      mc.read_split = c.split;
+      mc.read_refused = c.refused;
+      mc.read_unread = c.unread;
+      mc.read_unfit = c.unfit;
+      if (c.labels > 0) fr.points = w.triangulator->Triangulate(rig, ObservationsOf(views));
+    }
     auto check = [&]() { mc += CheckLabelsAcrossViews(rig, neighbours, fr.points, mo, &views); };
     check();
     for (int round = 0; round < mo.complete_rounds; ++round) {
@@ -238,6 +255,10 @@ std::string ImageResultToJson(const ImageResult& r, const std::string& image_pat
                      {"source", QuadSourceName(q.source)}});
   }
   j["quads"] = std::move(quads);
+  json unsure = json::array();
+  for (const AcceptedQuad& q : r.labeling.unsure)
+    unsure.push_back({{"code", q.code}, {"corners", q.corners}, {"confidence", q.confidence}});
+  j["unsure_quads"] = std::move(unsure);
   json labels = json::array();
   for (const auto& [det, id] : r.labeling.labels) labels.push_back({det, id});
   j["labels"] = std::move(labels);
@@ -299,6 +320,21 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& src)
         ThrowInputError(src, "quads[].source", "'" + source + "' is not read, confirmed or inferred");
       }
       r.labeling.quads.push_back(a);
+    }
+    if (j.contains("unsure_quads")) {
+      for (const auto& q : j.at("unsure_quads")) {
+        AcceptedQuad a;
+        a.code = q.at("code").get<std::string>();
+        a.corners = q.at("corners").get<std::array<int, 4>>();
+        a.confidence = q.at("confidence").get<double>();
+        for (int d : a.corners) {
+          if (d < 0 || d >= static_cast<int>(r.corners.size())) {
+            ThrowInputError(src, "unsure_quads[].corners",
+                            "detection index " + std::to_string(d) + " out of range");
+          }
+        }
+        r.labeling.unsure.push_back(a);
+      }
     }
     for (const auto& l : j.at("labels")) {
       const int det = l.at(0), id = l.at(1);
@@ -365,6 +401,12 @@ std::string FrameResultToJson(const FrameResult& r, const Rig& rig, const std::s
                       {"dropped_overruled", c.dropped_overruled},
                       {"completed_points", c.completed_points},
                       {"completed_labels", c.completed_labels},
+                      {"read_codes", c.read_codes},
+                      {"read_labels", c.read_labels},
+                      {"read_split", c.read_split},
+                      {"read_refused", c.read_refused},
+                      {"read_unread", c.read_unread},
+                      {"read_unfit", c.read_unfit},
                       {"ms", Round(r.multiview_ms, 1e3)}};
   }
   if (r.temporal) {

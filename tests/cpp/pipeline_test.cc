@@ -130,6 +130,14 @@ TEST(Pipeline, ImageResultJsonKeepsHowEachQuadLabeled) {
     q.source = sources[k];
     r.labeling.quads.push_back(q);
   }
+  AcceptedQuad unsure;  // an unsure read and an unread square (the multi-view stage's read_across)
+  unsure.code = "CD";
+  unsure.corners = {4, 5, 6, 7};
+  unsure.confidence = 0.4;
+  r.labeling.unsure.push_back(unsure);
+  unsure.code = "";
+  unsure.corners = {7, 6, 5, 4};
+  r.labeling.unsure.push_back(unsure);
   r.labeling.labels = {{0, 10}, {1, 11}};
   r.labeling.counts.confirmed_reads = 2;
   r.labeling.counts.unconfirmed_reads = 3;
@@ -146,8 +154,26 @@ TEST(Pipeline, ImageResultJsonKeepsHowEachQuadLabeled) {
   EXPECT_EQ(back.labeling.counts.unconfirmed_reads, 3);
   EXPECT_EQ(back.labeling.counts.inferred_squares, 4);
   EXPECT_EQ(back.labeling.counts.misread_squares, 1);
-  // Files from before the field: every quad was read.
+  ASSERT_EQ(back.labeling.unsure.size(), 2u);
+  EXPECT_EQ(back.labeling.unsure[0].code, "CD");
+  EXPECT_EQ(back.labeling.unsure[1].code, "");
+  EXPECT_EQ(back.labeling.unsure[1].corners, (std::array<int, 4>{7, 6, 5, 4}));
+  EXPECT_DOUBLE_EQ(back.labeling.unsure[0].confidence, 0.4);
+  // Files from before the fields: every quad was read, and there are no unsure quads.
   nlohmann::json j = nlohmann::json::parse(text);
+  {
+    nlohmann::json old = j;
+    old.erase("unsure_quads");
+    EXPECT_TRUE(ImageResultFromJson(old.dump(), "old.json").labeling.unsure.empty());
+    old = j;
+    old["unsure_quads"][0]["corners"][2] = 8;  // only 8 detections
+    try {
+      ImageResultFromJson(old.dump(), "bad.json");
+      FAIL() << "an unsure quad's corner out of range was accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("unsure_quads[].corners"), std::string::npos) << e.what();
+    }
+  }
   for (auto& q : j["quads"]) q.erase("source");
   for (const AcceptedQuad& q : ImageResultFromJson(j.dump(), "old.json").labeling.quads)
     EXPECT_EQ(q.source, QuadSource::kRead);

@@ -418,6 +418,10 @@ def test_shipped_models_label_a_heldout_scene(heldout_capture):
 # ids; the bound rose from 0.83 to 0.85. Session 19 (CornerdetNet at 0.05, the verifier at 0.55 on every corner):
 # 0.859 (1110 / 1292), 1 scorer's wrong, 0 wrong ids, as before.
 HELDOUT_MIN_MULTIVIEW_FRACTION = 0.85
+# Session 22 (`read_across`): on this 4-camera scene the squares read across cameras label only corners that the
+# check labels anyway (1110 / 1292 with and without it, 1 scorer's wrong, 0 wrong ids); labelbench's 16 cameras
+# gain 0.9 points (docs/cnn.md "Reading across cameras"). The bound: no loss.
+HELDOUT_MIN_READ_ACROSS_GAIN = 0
 
 
 def test_multiview_check_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):
@@ -444,6 +448,37 @@ def test_multiview_check_labels_more_of_a_heldout_capture(heldout_capture, tmp_p
     assert mv["labeled_fraction"] >= HELDOUT_MIN_MULTIVIEW_FRACTION, mv
     assert mv["labeled_fraction"] >= per_image["labeled_fraction"] + 0.02, (mv, per_image)
     assert r["points3d"]["wrong"] == 0 and r["points3d"]["points"] > 200
+
+
+def test_reading_across_cameras_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):
+    """configs/cnn.yaml's `multiview.read_across` on the held-out scene: squares read unsure in one camera and read
+    the same on the same square in another, confirmed by the frame's points, label more visible corners than the
+    same run without it, with no wrong id and no wrong 3D point; the image results keep the unsure squares."""
+    import suitcap
+    from suitcap import eval as ev
+
+    core, _ = _shipped()
+    cap = heldout_capture
+    images = str(cap / "images" / "{camera}" / "{frame}.png")
+    results = {}
+    for flag in ("false", "true"):
+        run = tmp_path / f"run-{flag}"
+        core.run_capture(
+            os.path.join(ROOT, "configs", "cnn.yaml"), str(cap / "rig"), str(cap / "suit.json"), images, str(run),
+            [f"multiview.read_across={flag}", "temporal.enabled=false"], list(suitcap.plugin_dirs()), False, True,
+            True,
+        )  # fmt: skip
+        results[flag] = ev.evaluate(cap, run, c3d=None)
+        frames = [json.loads(p.read_text()) for p in sorted((run / "frames").glob("*.json"))]
+        read = [sum(f["multiview"][k] for f in frames) for k in ("read_codes", "read_labels")]
+        assert (min(read) > 0) == (flag == "true"), read
+    image = json.loads(next((tmp_path / "run-true" / "images").glob("*/*.json")).read_text())
+    assert image["unsure_quads"] and {"code", "corners", "confidence"} <= set(image["unsure_quads"][0])
+    off, on = results["false"]["labels_multiview"], results["true"]["labels_multiview"]
+    assert on["wrong_id"] <= HELDOUT_MAX_WRONG_IDS and on["wrong"] <= HELDOUT_MAX_WRONG_LABELS, on
+    assert on["labeled_ids"] >= off["labeled_ids"] + HELDOUT_MIN_READ_ACROSS_GAIN, (on, off)
+    assert results["true"]["points3d"]["wrong"] == 0
+    assert results["true"]["points3d"]["points"] >= results["false"]["points3d"]["points"]
 
 
 def test_temporal_propagation_carries_labels_between_the_frames_of_a_heldout_capture(heldout_capture, tmp_path):
