@@ -378,3 +378,120 @@ CrossReadCounts ReadAcrossViews(const Rig& rig, const Suit& suit,
 }
 
 }  // namespace suitcap
+
+namespace suitcap {
+
+RelabelCounts RelabelByTopology(const Suit& suit, const std::vector<ViewQuads>& quads, int min_support,
+                                double max_skew, std::vector<ViewLabels>* views) {
+  SUITCAP_CHECK(quads.size() == views->size()) << "one ViewQuads per view";
+  SUITCAP_CHECK(min_support >= 1) << "min_support must be >= 1";
+  RelabelCounts counts;
+  // id -> (code index, corner index) of the code squares holding it.
+  std::vector<std::vector<std::pair<int, int>>> squares_at(suit.num_corners());
+  for (size_t c = 0; c < suit.codes().size(); ++c)
+    for (int i = 0; i < 4; ++i) {
+      const int id = suit.codes()[c].corners[i];
+      if (id >= 0 && id < suit.num_corners()) squares_at[id].emplace_back(static_cast<int>(c), i);
+    }
+  for (size_t k = 0; k < views->size(); ++k) {
+    ViewLabels& v = (*views)[k];
+    const std::vector<AcceptedQuad>& unsure = quads[k].unsure;
+    if (unsure.empty()) continue;
+    std::map<int, int> id_of, det_of;
+    for (const auto& [det, id] : v.labels) {
+      id_of[det] = id;
+      det_of[id] = det;
+    }
+    // 1: consistent, n = labeled corners that agree; -1: contradicts the labels.
+    auto agreement = [&](const std::array<int, 4>& dets, const std::array<int, 4>& ids) {
+      int n = 0;
+      for (int i = 0; i < 4; ++i) {
+        const auto a = id_of.find(dets[i]);
+        const auto b = det_of.find(ids[i]);
+        if ((a != id_of.end() && a->second != ids[i]) || (b != det_of.end() && b->second != dets[i]))
+          return -1;
+        n += a != id_of.end();
+      }
+      return n;
+    };
+    std::vector<bool> open(unsure.size(), true);
+    for (size_t q = 0; q < unsure.size(); ++q) {
+      for (int d : unsure[q].corners) SUITCAP_CHECK(d >= 0 && d < static_cast<int>(v.corners->size()));
+      if (max_skew > 0 && QuadSkew(*v.corners, unsure[q].corners) > max_skew) open[q] = false;
+    }
+    struct Prop {
+      size_t quad;
+      std::array<int, 4> dets, ids;
+      bool read;
+    };
+    for (bool changed = true; changed;) {
+      changed = false;
+      std::vector<Prop> round;
+      for (size_t q = 0; q < unsure.size(); ++q) {
+        if (!open[q]) continue;
+        const AcceptedQuad& u = unsure[q];
+        if (!u.code.empty() && suit.CodeIndex(u.code) >= 0) {
+          std::array<int, 4> ids;
+          for (int i = 0; i < 4; ++i) ids[i] = suit.Label(u.code, i);
+          const int a = agreement(u.corners, ids);
+          if (a >= 1) {
+            round.push_back({q, u.corners, ids, true});
+            continue;
+          }
+          if (a == 0) continue;  // nothing around it labeled yet
+        }
+        // As an unread square: its labeled corners vote for a code square and orientation.
+        std::map<std::pair<int, int>, int> votes;
+        for (int c = 0; c < 4; ++c) {
+          const auto a = id_of.find(u.corners[c]);
+          if (a == id_of.end() || a->second < 0 || a->second >= suit.num_corners()) continue;
+          for (const auto& [code, i] : squares_at[a->second]) ++votes[{code, (c - i + 4) % 4}];
+        }
+        // A square the labels contradict is no candidate (the one a labeled corner's own label came from,
+        // most often). One labeled corner names two squares (the two white squares at a corner); then the
+        // classifier's turn must agree up to a half turn, as in the image's own step.
+        int winners = 0;
+        std::array<int, 4> dets, ids;
+        for (const auto& [h, n] : votes) {
+          if (n < min_support || (n < 2 && h.second % 2 != 0)) continue;
+          std::array<int, 4> d, c;
+          for (int i = 0; i < 4; ++i) {
+            d[i] = u.corners[(i + h.second) % 4];
+            c[i] = suit.codes()[h.first].corners[i];
+          }
+          if (agreement(d, c) < min_support) continue;
+          ++winners;
+          dets = d;
+          ids = c;
+        }
+        if (winners == 1) round.push_back({q, dets, ids, false});
+      }
+      std::map<int, std::set<int>> round_ids, round_dets;
+      for (const Prop& p : round)
+        for (int i = 0; i < 4; ++i) {
+          round_ids[p.dets[i]].insert(p.ids[i]);
+          round_dets[p.ids[i]].insert(p.dets[i]);
+        }
+      for (const Prop& p : round) {
+        open[p.quad] = false;
+        bool clash = false;
+        for (int i = 0; i < 4 && !clash; ++i)
+          clash = round_ids[p.dets[i]].size() > 1 || round_dets[p.ids[i]].size() > 1;
+        if (clash) continue;
+        ++(p.read ? counts.reads : counts.squares);
+        for (int i = 0; i < 4; ++i) {
+          if (id_of.count(p.dets[i])) continue;
+          id_of[p.dets[i]] = p.ids[i];
+          det_of[p.ids[i]] = p.dets[i];
+          v.labels.emplace_back(p.dets[i], p.ids[i]);
+          ++counts.labels;
+          changed = true;
+        }
+      }
+    }
+    std::sort(v.labels.begin(), v.labels.end());
+  }
+  return counts;
+}
+
+}  // namespace suitcap

@@ -61,4 +61,19 @@ CrossReadCounts ReadAcrossViews(const Rig& rig, const Suit& suit,
                                 const std::vector<Point3>& points, const std::vector<ViewQuads>& quads,
                                 const CrossReadOptions& options, std::vector<ViewLabels>* views);
 
+// The image's topology step again, with the frame's labels (after the multi-view check) as its seeds
+// (docs/cnn.md, "Reading across cameras"). In each view, an unsure read that shares a corner with a labeled
+// detection, the same id at that corner and no contradiction (a detection holding another id, an id held by
+// another detection), labels its corners; a valid unread square (or a read the labels contradict) whose
+// labeled corners name one code square and orientation, at least `min_support` of them, takes that code.
+// Quads skewed beyond `max_skew` (LabelingOptions::max_skew; 0 = no test) are left out. Rounds repeat until
+// nothing changes; proposals of one round that disagree are all dropped.
+struct RelabelCounts {
+  int reads = 0;    // unsure reads the frame's labels confirmed
+  int squares = 0;  // unread squares they named
+  int labels = 0;   // labels added
+};
+RelabelCounts RelabelByTopology(const Suit& suit, const std::vector<ViewQuads>& quads, int min_support,
+                                double max_skew, std::vector<ViewLabels>* views);
+
 }  // namespace suitcap

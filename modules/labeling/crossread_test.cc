@@ -195,8 +195,8 @@ TEST(CrossRead, TwoUnsureReadsOfACodeInOneImageAreLeftOut) {
 TEST(CrossRead, AnUnreadSquareTakesTheCodeAnotherCameraReadInItsTurn) {
   Frame f;
   f.Read(0, "EF", kEF);
-  f.Unsure(1, "", {10, 9, 5, 6});  // the rejector's turn: a half turn off the code's
-  f.Unsure(1, "", kAB);            // another unread square
+  f.Unsure(1, "", {10, 9, 5, 6});     // the rejector's turn: a half turn off the code's
+  f.Unsure(1, "", kAB);               // another unread square
   EXPECT_EQ(f.Run(false).labels, 0);  // off by default
   const CrossReadCounts c = f.Run(true);
   EXPECT_EQ(c.unread, 1);
@@ -214,12 +214,76 @@ TEST(CrossRead, AnUnreadSquareMatchedTwiceIsLeftOut) {
   EXPECT_TRUE(f.views[1].labels.empty());
 }
 
+TEST(Relabel, AnUnsureReadNextToALabeledCornerLabelsItsCorners) {
+  Frame f;
+  f.views[0].labels = {{5, 5}};  // the multi-view check labeled corner 5 in camera 0
+  f.Unsure(0, "EF", kEF);
+  const RelabelCounts c = RelabelByTopology(f.suit, f.quads, 2, 0.25, &f.views);
+  EXPECT_EQ(c.reads, 1);
+  EXPECT_EQ(c.labels, 3);
+  EXPECT_EQ(f.views[0].labels, EFLabels());
+}
+
+TEST(Relabel, AReadTheLabelsContradictLabelsNothing) {
+  Frame f;
+  f.views[0].labels = {
+      {5, 4}};  // corner 5 of camera 0 holds id 4: EF's read there is wrong (or the label is)
+  f.Unsure(0, "EF", kEF);
+  const RelabelCounts c = RelabelByTopology(f.suit, f.quads, 2, 0.25, &f.views);
+  EXPECT_EQ(c.labels, 0);
+  EXPECT_EQ(f.views[0].labels, (std::vector<std::pair<int, int>>{{5, 4}}));
+}
+
+TEST(Relabel, AnUnreadSquareNamedByItsLabeledCornersInItsTurn) {
+  Frame f;
+  f.views[1].labels = {{5, 5}, {6, 6}};
+  f.Unsure(1, "", {10, 9, 5, 6});  // the rejector's turn, a half turn off the code's
+  const RelabelCounts c = RelabelByTopology(f.suit, f.quads, 2, 0.25, &f.views);
+  EXPECT_EQ(c.squares, 1);
+  EXPECT_EQ(f.views[1].labels, EFLabels());
+  // One labeled corner names EF and AB alike (corner 5 is in both), unless the labels contradict one of them.
+  Frame g;
+  g.views[1].labels = {{5, 5}};
+  g.Unsure(1, "", {10, 9, 5, 6});
+  EXPECT_EQ(RelabelByTopology(g.suit, g.quads, 1, 0.25, &g.views).labels, 0);
+  g.views[1].labels = {{0, 0}, {5, 5}};  // AB's corner 0 is elsewhere: the square is EF
+  EXPECT_EQ(RelabelByTopology(g.suit, g.quads, 2, 0.25, &g.views).labels, 0);  // one corner is not two
+  EXPECT_EQ(RelabelByTopology(g.suit, g.quads, 1, 0.25, &g.views).labels, 3);
+  EXPECT_EQ(g.views[1].labels, (std::vector<std::pair<int, int>>{{0, 0}, {5, 5}, {6, 6}, {9, 9}, {10, 10}}));
+}
+
+TEST(Relabel, LabelsSpreadRoundByRound) {
+  Frame f;
+  f.views[0].labels = {{5, 5}};
+  f.Unsure(0, "", {10, 11, 15, 14});  // DC, unread: its corner 10 is labeled only once EF is
+  f.Unsure(0, "EF", kEF);
+  const RelabelCounts c = RelabelByTopology(f.suit, f.quads, 1, 0.25, &f.views);
+  EXPECT_EQ(c.reads, 1);
+  EXPECT_EQ(c.squares, 1);
+  EXPECT_EQ(c.labels, 6);
+  EXPECT_EQ(f.views[0].labels.size(), 7u);
+}
+
+TEST(Relabel, SkewedQuadsAreLeftOut) {
+  for (const double max_skew : {0.25, 0.0}) {
+    Frame f;
+    f.det[0][10].x += 15;  // far from a parallelogram
+    f.views[0].labels = {{5, 5}};
+    f.Unsure(0, "EF", kEF);
+    EXPECT_EQ(RelabelByTopology(f.suit, f.quads, 2, max_skew, &f.views).labels, max_skew > 0 ? 0 : 3);
+  }
+}
+
 TEST(CrossRead, OptionsAreChecked) {
   MultiviewOptions o;
   std::string error;
   o.read_max_px = 0;
   EXPECT_FALSE(o.Check(&error));
   EXPECT_NE(error.find("read_max_px"), std::string::npos);
+  o = MultiviewOptions();
+  o.relabel_min_support = 0;
+  EXPECT_FALSE(o.Check(&error));
+  EXPECT_NE(error.find("relabel_min_support"), std::string::npos);
   o = MultiviewOptions();
   o.read_min_support = -1;
   EXPECT_FALSE(o.Check(&error));

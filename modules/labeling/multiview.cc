@@ -70,6 +70,10 @@ bool MultiviewOptions::Check(std::string* error) const {
     *error = "'read_min_support': must be in [0, 16]";
     return false;
   }
+  if (relabel_min_support < 1 || relabel_min_support > 4) {
+    *error = "'relabel_min_support': must be in [1, 4]";
+    return false;
+  }
   if (read_unread && !read_across) {
     *error = "'read_unread': needs read_across";
     return false;
@@ -132,7 +136,15 @@ OptionBinder<MultiviewOptions> MultiviewOptions::Binder() {
            "points "
            "where its corners meet, no other point there, its corners' grid neighbours a side away) and at "
            "least "
-           "this many grid neighbours have points");
+           "this many grid neighbours have points")
+      .Add("relabel", &MultiviewOptions::relabel,
+           "after the check, the image's topology step again with the frame's labels as seeds: unsure reads "
+           "next to "
+           "a labeled corner with its id, unread squares named by their labeled corners; then triangulate "
+           "and check "
+           "again")
+      .Add("relabel_min_support", &MultiviewOptions::relabel_min_support,
+           "... labeled corners that must name an unread square's code and orientation (1-4)");
   return b;
 }
 
@@ -152,6 +164,9 @@ MultiviewCounts& MultiviewCounts::operator+=(const MultiviewCounts& o) {
   read_refused += o.read_refused;
   read_unread += o.read_unread;
   read_unfit += o.read_unfit;
+  relabel_reads += o.relabel_reads;
+  relabel_squares += o.relabel_squares;
+  relabel_labels += o.relabel_labels;
   return *this;
 }
 

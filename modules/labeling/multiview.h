@@ -69,6 +69,11 @@ struct MultiviewOptions {
   double read_max_px = 0.5;
   bool read_unread = false;
   int read_min_support = 1;
+  // After the check, each image's topology step again with the frame's labels as seeds
+  // (RelabelByTopology, labeling/crossread.h): unsure reads next to labeled corners, and unread squares
+  // named by `relabel_min_support` labeled corners; then the frame is triangulated and checked again.
+  bool relabel = false;
+  int relabel_min_support = 2;
 
   bool Check(std::string* error) const;
   static OptionBinder<MultiviewOptions> Binder();
@@ -97,6 +102,9 @@ struct MultiviewCounts {
   int read_refused = 0;          // sightings whose labels contradicted their image's labels
   int read_unread = 0;           // unread squares labeled by another camera's read (read_unread)
   int read_unfit = 0;            // squares read across cameras that the frame's points do not confirm
+  int relabel_reads = 0;         // unsure reads the frame's labels confirmed (relabel)
+  int relabel_squares = 0;       // unread squares they named
+  int relabel_labels = 0;        // ... the labels added
 
   MultiviewCounts& operator+=(const MultiviewCounts& o);
 };

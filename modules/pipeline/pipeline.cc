@@ -135,9 +135,10 @@ FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
     const MultiviewOptions& mo = config_.multiview;
     const auto neighbours = GridNeighbours(*suit);
     MultiviewCounts& mc = fr.multiview_counts;
-    if (mo.read_across) {
-      std::vector<ViewQuads> quads;
+    std::vector<ViewQuads> quads;
+    if (mo.read_across || mo.relabel)
       for (const ImageResult* img : images) quads.push_back({img->labeling.quads, img->labeling.unsure});
+    if (mo.read_across) {
       CrossReadOptions ro;
       ro.max_px = mo.read_max_px;
       ro.unread = mo.read_unread;
@@ -159,6 +160,17 @@ FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
       const std::vector<Point3> tri = w.triangulator->Triangulate(rig, prop.observations);
       if (AcceptCompletedCorners(prop, tri, mo, &fr.points, &views, &mc) == 0) break;
       check();  // the new points label the cameras that did not see them yet
+    }
+    if (mo.relabel) {
+      const RelabelCounts rc =
+          RelabelByTopology(*suit, quads, mo.relabel_min_support, config_.labeling.max_skew, &views);
+      mc.relabel_reads = rc.reads;
+      mc.relabel_squares = rc.squares;
+      mc.relabel_labels = rc.labels;
+      if (rc.labels > 0) {
+        fr.points = w.triangulator->Triangulate(rig, ObservationsOf(views));
+        check();
+      }
     }
     obs = ObservationsOf(views);
     fr.num_observations = static_cast<int>(obs.size());
@@ -407,6 +419,9 @@ std::string FrameResultToJson(const FrameResult& r, const Rig& rig, const std::s
                       {"read_refused", c.read_refused},
                       {"read_unread", c.read_unread},
                       {"read_unfit", c.read_unfit},
+                      {"relabel_reads", c.relabel_reads},
+                      {"relabel_squares", c.relabel_squares},
+                      {"relabel_labels", c.relabel_labels},
                       {"ms", Round(r.multiview_ms, 1e3)}};
   }
   if (r.temporal) {
