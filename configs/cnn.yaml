@@ -75,6 +75,11 @@ multiview:
   # grid neighbour a side away (docs/cnn.md "Reading across cameras"; session 22: labeled fraction after the temporal
   # stage 0.904 -> 0.912 on labelbench, 0.912 -> 0.919 on new captures, seeds 7001-7004; wrong ids unchanged).
   read_across: true
+  # An unlabeled detection at a point's projection takes its id when one grid neighbour (of 2 before session 22)
+  # projects onto a detection at the same offset: labeled fraction after the temporal stage 0.912 -> 0.925 on
+  # labelbench, 0.919 -> 0.934 on new captures (seeds 7001-7004), the same wrong ids, 0.5-1.1 % of the labels added
+  # the scorer's wrong (right ids on corners the truth calls hidden; docs/cnn.md "Reading across cameras").
+  min_neighbours: 1
   overrule: true
   drop_unverified: false
   complete_rounds: 0

@@ -543,7 +543,38 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
   if (threads == 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   threads = std::min<int>(threads, std::max<size_t>(1, tasks.size()));
 
+  // Temporal tasks (frame f from the frame results of f and of the frames within the window, nearest first,
+  // the earlier one first at equal distance; never from their temporal results, so the order does not matter)
+  // run as soon as those frame results exist, on the thread that completed the last of them: an online mode
+  // gets frame f's temporal result once frame f + window is done.
+  std::vector<std::vector<size_t>> sources_of(frames.size());
+  std::vector<std::vector<size_t>> needed_by(frames.size());  // i -> the temporal tasks that read frame i
+  for (size_t i = 0; i < frames.size(); ++i) {
+    for (int d = 1; temporal.enabled && d <= temporal.window; ++d) {
+      for (const int g : {frames[i] - d, frames[i] + d}) {
+        const auto it = frame_index.find(g);
+        if (it != frame_index.end()) sources_of[i].push_back(it->second);
+      }
+    }
+    needed_by[i].push_back(i);
+    for (size_t j : sources_of[i]) needed_by[j].push_back(i);
+  }
+  std::vector<char> frame_done(frames.size(), 0), temporal_claimed(frames.size(), 0);
+  std::vector<FrameResult> temporal_results(temporal.enabled ? frames.size() : 0);
   Progress progress("images", tasks.size(), opt.quiet);
+  std::unique_ptr<Progress> tprogress;
+  if (temporal.enabled) tprogress = std::make_unique<Progress>("temporal", frames.size(), opt.quiet);
+  auto run_temporal = [&](size_t j, Triangulator& triangulator) {
+    std::vector<const FrameResult*> sources;
+    for (size_t k : sources_of[j]) sources.push_back(&frame_results[k]);
+    std::vector<const ImageResult*> imgs;
+    for (const ImageResult& ir : image_results[j])
+      if (ir.camera_index >= 0) imgs.push_back(&ir);
+    FrameResult tr = pipeline.PropagateFrame(triangulator, rig, frame_results[j], imgs, sources, suit);
+    WriteFileAtomic(out / "temporal" / (FrameName(frames[j]) + ".json"), FrameResultToJson(tr, rig, hash));
+    temporal_results[j] = std::move(tr);
+    tprogress->Advance();
+  };
   std::atomic<size_t> next{0};
   std::atomic<int> reused{0};
   std::mutex mutex;
@@ -611,7 +642,21 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
             if (ir.camera_index >= 0) imgs.push_back(&ir);
           FrameResult fr = pipeline.ProcessFrame(w, rig, t.frame, imgs, &suit);
           WriteFileAtomic(out / "frames" / (FrameName(t.frame) + ".json"), FrameResultToJson(fr, rig, hash));
-          frame_results[fi] = std::move(fr);
+          std::vector<size_t> ready;  // temporal tasks whose inputs are all there now
+          {
+            std::lock_guard<std::mutex> lock(mutex);
+            frame_results[fi] = std::move(fr);
+            frame_done[fi] = 1;
+            for (size_t j : temporal.enabled ? needed_by[fi] : std::vector<size_t>{}) {
+              if (temporal_claimed[j] || !frame_done[j]) continue;
+              bool all = true;
+              for (size_t k : sources_of[j]) all = all && frame_done[k];
+              if (!all) continue;
+              temporal_claimed[j] = 1;
+              ready.push_back(j);
+            }
+          }
+          for (size_t j : ready) run_temporal(j, *w.triangulator);
         }
       }
     } catch (...) {
@@ -626,48 +671,14 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
   if (failure) std::rethrow_exception(failure);
   progress.Finish();
 
-  // Temporal stage: each frame from the frame results of the frames within the window (nearest first, the
-  // earlier one first at equal distance), never from their temporal results, so the order does not matter.
-  std::vector<FrameResult> temporal_results;
-  if (temporal.enabled) {
-    temporal_results.resize(frames.size());
-    Progress tprogress("temporal", frames.size(), opt.quiet);
-    std::atomic<size_t> tnext{0};
-    auto twork = [&]() {
-      try {
-        const std::unique_ptr<Triangulator> triangulator = pipeline.CreateTriangulator();
-        while (!failed) {
-          const size_t i = tnext++;
-          if (i >= frames.size()) break;
-          std::vector<const FrameResult*> sources;
-          for (int d = 1; d <= temporal.window; ++d) {
-            for (const int g : {frames[i] - d, frames[i] + d}) {
-              const auto it = frame_index.find(g);
-              if (it != frame_index.end()) sources.push_back(&frame_results[it->second]);
-            }
-          }
-          std::vector<const ImageResult*> imgs;
-          for (const ImageResult& ir : image_results[i])
-            if (ir.camera_index >= 0) imgs.push_back(&ir);
-          FrameResult tr = pipeline.PropagateFrame(*triangulator, rig, frame_results[i], imgs, sources, suit);
-          WriteFileAtomic(out / "temporal" / (FrameName(frames[i]) + ".json"),
-                          FrameResultToJson(tr, rig, hash));
-          temporal_results[i] = std::move(tr);
-          tprogress.Advance();
-        }
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(mutex);
-        if (!failure) failure = std::current_exception();
-        failed = true;
-      }
-    };
-    std::vector<std::thread> tpool;
-    const int tthreads = std::min<int>(threads, std::max<size_t>(1, frames.size()));
-    for (int k = 0; k < tthreads; ++k) tpool.emplace_back(twork);
-    for (auto& th : tpool) th.join();
-    if (failure) std::rethrow_exception(failure);
-    tprogress.Finish();
+  // Temporal tasks no frame task completed the inputs of (a frame without images): their inputs are final
+  // now.
+  for (size_t j = 0; j < temporal_results.size(); ++j) {
+    if (temporal_claimed[j]) continue;
+    const std::unique_ptr<Triangulator> triangulator = pipeline.CreateTriangulator();
+    run_temporal(j, *triangulator);
   }
+  if (tprogress) tprogress->Finish();
   const std::vector<FrameResult>& final_results = temporal.enabled ? temporal_results : frame_results;
 
   // Sequence stage.

@@ -187,6 +187,34 @@ TEST(Pipeline, ImageResultJsonKeepsHowEachQuadLabeled) {
   }
 }
 
+// Temporal tasks run as soon as the frame results they read exist (an online mode's schedule): on one
+// thread with window 1, frame 0's temporal result (frames 0 and 1) is written before frame 2's images are
+// read, and every frame gets one. The capture's first frame is repeated as a third.
+TEST(Pipeline, TemporalTasksRunOnceTheirFramesAreDone) {
+  const fs::path dir = CopyCapture("capture-three-frames");
+  for (const auto& cam : fs::directory_iterator(dir / "images"))
+    fs::copy_file(cam.path() / "000000.png", cam.path() / "000002.png");
+  const PluginRegistry reg = BuiltPlugins();
+  const Pipeline pipeline(Config({"run.overlays=none", "run.threads=1", "multiview.enabled=true",
+                                  "temporal.enabled=true", "temporal.window=1"}),
+                          reg);
+  RunOptions ro;
+  ro.out_dir = MakeTempDir("run-three-frames");
+  ro.quiet = true;
+  const RunSummary s = RunCapture(pipeline, OpenCapture(dir), ro);
+  EXPECT_EQ(s.frames, 3);
+  const auto mtime = [&](const std::string& rel) { return fs::last_write_time(ro.out_dir / rel); };
+  for (int f = 0; f < 3; ++f) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "temporal/%06d.json", f);
+    ASSERT_TRUE(fs::exists(ro.out_dir / name)) << name;
+    EXPECT_EQ(nlohmann::json::parse(ReadFile(ro.out_dir / name)).at("frame").get<int>(), f);
+  }
+  EXPECT_GT(mtime("temporal/000000.json"), mtime("frames/000001.json"));
+  EXPECT_LT(mtime("temporal/000000.json"), mtime("images/cam00/000002.json"));
+  EXPECT_GT(mtime("temporal/000001.json"), mtime("frames/000002.json"));
+}
+
 TEST(Pipeline, C3dRoundTripWithMoreThan255Labels) {
   InpaintResult r;
   r.num_frames = 3;

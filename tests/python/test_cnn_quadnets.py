@@ -416,11 +416,12 @@ def test_shipped_models_label_a_heldout_scene(heldout_capture):
 # reach 0.834 (1078 / 1292) against the images' 0.805, with the same 4 scorer's wrong labels and 0 wrong ids.
 # Session 17 (trilinear studio renders; `overrule`): 0.859 (1110 / 1292) against 0.820, 1 scorer's wrong, 0 wrong
 # ids; the bound rose from 0.83 to 0.85. Session 19 (CornerdetNet at 0.05, the verifier at 0.55 on every corner):
-# 0.859 (1110 / 1292), 1 scorer's wrong, 0 wrong ids, as before.
-HELDOUT_MIN_MULTIVIEW_FRACTION = 0.85
+# 0.859 (1110 / 1292), 1 scorer's wrong, 0 wrong ids, as before. Session 22 (`min_neighbours` 1, `read_across`):
+# 0.870 (1124 / 1292), 1 scorer's wrong, 0 wrong ids; the bound rose from 0.85 to 0.86.
+HELDOUT_MIN_MULTIVIEW_FRACTION = 0.86
 # Session 22 (`read_across`): on this 4-camera scene the squares read across cameras label only corners that the
-# check labels anyway (1110 / 1292 with and without it, 1 scorer's wrong, 0 wrong ids); labelbench's 16 cameras
-# gain 0.9 points (docs/cnn.md "Reading across cameras"). The bound: no loss.
+# check labels anyway (1110 / 1292 with and without it at `min_neighbours` 2, 1 scorer's wrong, 0 wrong ids);
+# labelbench's 16 cameras gain 0.8 points (docs/cnn.md "Reading across cameras"). The bound: no loss.
 HELDOUT_MIN_READ_ACROSS_GAIN = 0
 
 
@@ -521,7 +522,8 @@ def test_temporal_propagation_carries_labels_between_the_frames_of_a_heldout_cap
     r = ev.evaluate(cap, runs[0], c3d=None)
     mv, tl = r["labels_multiview"], r["labels_temporal"]
     assert tl["wrong_id"] <= HELDOUT_MAX_WRONG_IDS and tl["wrong"] <= HELDOUT_MAX_WRONG_LABELS, tl
-    # session 21: 1116 of 1292 visible corners against the checked labels' 1110, 0 wrong ids, 1 scorer's wrong
+    # session 21: 1116 of 1292 visible corners against the checked labels' 1110, 0 wrong ids, 1 scorer's wrong;
+    # session 22 (`min_neighbours` 1): 1131 against 1124
     assert tl["labeled_ids"] >= mv["labeled_ids"] + 3, (tl, mv)
     assert r["points3d_temporal"]["wrong"] == 0
     assert r["points3d_temporal"]["points"] >= r["points3d"]["points"]
