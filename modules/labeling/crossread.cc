@@ -6,7 +6,6 @@
 #include <cmath>
 #include <map>
 #include <numeric>
-#include <optional>
 #include <set>
 #include <string>
 #include <utility>
@@ -135,12 +134,13 @@ class PointIndex {
     const auto it = by_id_.find(id);
     return it == by_id_.end() ? nullptr : &it->second;
   }
-  // Whether a point of an id other than `id` lies within `radius` (<= the cell) of x.
+  // Whether a point of an id other than `id` lies within `radius` of x.
   bool OtherWithin(const Eigen::Vector3d& x, int id, double radius) const {
     const std::array<long, 3> k = Key(x);
-    for (long dx = -1; dx <= 1; ++dx)
-      for (long dy = -1; dy <= 1; ++dy)
-        for (long dz = -1; dz <= 1; ++dz) {
+    const long r = std::max(1L, static_cast<long>(std::ceil(radius / cell_)));
+    for (long dx = -r; dx <= r; ++dx)
+      for (long dy = -r; dy <= r; ++dy)
+        for (long dz = -r; dz <= r; ++dz) {
           const auto it = grid_.find({k[0] + dx, k[1] + dy, k[2] + dz});
           if (it == grid_.end()) continue;
           for (const Point3* p : it->second)
@@ -198,6 +198,13 @@ bool Triangulate(Rays& rays, const Sighting& s, const std::array<int, 4>& other,
   return true;
 }
 
+// The corner ids of a code square, clockwise from the code's top-left.
+std::array<int, 4> CodeIds(const Suit& suit, const std::string& code) {
+  std::array<int, 4> ids;
+  for (int i = 0; i < 4; ++i) ids[i] = suit.Label(code, i);
+  return ids;
+}
+
 }  // namespace
 
 CrossReadCounts ReadAcrossViews(const Rig& rig, const Suit& suit,
@@ -233,13 +240,16 @@ CrossReadCounts ReadAcrossViews(const Rig& rig, const Suit& suit,
   // Code -> its labeled sightings (reads that labeled corners, and those read across cameras here).
   std::map<std::string, std::vector<Sighting>> labeled;
   for (auto& [code, sightings] : by_code) {
-    std::array<int, 4> ids;
-    for (int i = 0; i < 4; ++i) ids[i] = suit.Label(code, i);
+    const std::array<int, 4> ids = CodeIds(suit, code);
+    // A code no two cameras sighted as one square keeps its labeled reads as they are.
+    auto keep_labeled = [&, &code = code, &sightings = sightings]() {
+      for (const Sighting& s : sightings)
+        if (!s.unsure) labeled[code].push_back(s);
+    };
     bool any_unsure = false;
     for (const Sighting& s : sightings) any_unsure |= s.unsure;
     if (!any_unsure || sightings.size() < 2) {
-      for (const Sighting& s : sightings)
-        if (!s.unsure) labeled[code].push_back(s);
+      keep_labeled();
       continue;
     }
     const int n = static_cast<int>(sightings.size());
@@ -265,8 +275,7 @@ CrossReadCounts ReadAcrossViews(const Rig& rig, const Suit& suit,
     bool labeled_outside = false;
     for (int i = 0; i < n; ++i) labeled_outside |= !sightings[i].unsure && Find(parent, i) != confirmed;
     if (num_confirmed == 0) {
-      for (const Sighting& s : sightings)
-        if (!s.unsure) labeled[code].push_back(s);
+      keep_labeled();
       continue;
     }
     if (num_confirmed > 1 || labeled_outside) {
@@ -299,8 +308,7 @@ CrossReadCounts ReadAcrossViews(const Rig& rig, const Suit& suit,
     for (const auto& [code, sightings] : by_code)
       for (const Sighting& s : sightings) seen_in[code].insert(s.view);
     for (const auto& [code, sightings] : labeled) {
-      std::array<int, 4> ids;
-      for (int i = 0; i < 4; ++i) ids[i] = suit.Label(code, i);
+      const std::array<int, 4> ids = CodeIds(suit, code);
       for (size_t k = 0; k < quads.size(); ++k) {
         if (seen_in[code].count(static_cast<int>(k))) continue;
         int matches = 0;
@@ -377,10 +385,6 @@ CrossReadCounts ReadAcrossViews(const Rig& rig, const Suit& suit,
   return counts;
 }
 
-}  // namespace suitcap
-
-namespace suitcap {
-
 RelabelCounts RelabelByTopology(const Suit& suit, const std::vector<ViewQuads>& quads, int min_support,
                                 double max_skew, std::vector<ViewLabels>* views) {
   SUITCAP_CHECK(quads.size() == views->size()) << "one ViewQuads per view";
@@ -431,8 +435,7 @@ RelabelCounts RelabelByTopology(const Suit& suit, const std::vector<ViewQuads>& 
         if (!open[q]) continue;
         const AcceptedQuad& u = unsure[q];
         if (!u.code.empty() && suit.CodeIndex(u.code) >= 0) {
-          std::array<int, 4> ids;
-          for (int i = 0; i < 4; ++i) ids[i] = suit.Label(u.code, i);
+          const std::array<int, 4> ids = CodeIds(suit, u.code);
           const int a = agreement(u.corners, ids);
           if (a >= 1) {
             round.push_back({q, u.corners, ids, true});

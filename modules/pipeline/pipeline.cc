@@ -549,8 +549,8 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
   // gets frame f's temporal result once frame f + window is done.
   std::vector<std::vector<size_t>> sources_of(frames.size());
   std::vector<std::vector<size_t>> needed_by(frames.size());  // i -> the temporal tasks that read frame i
-  for (size_t i = 0; i < frames.size(); ++i) {
-    for (int d = 1; temporal.enabled && d <= temporal.window; ++d) {
+  for (size_t i = 0; temporal.enabled && i < frames.size(); ++i) {
+    for (int d = 1; d <= temporal.window; ++d) {
       for (const int g : {frames[i] - d, frames[i] + d}) {
         const auto it = frame_index.find(g);
         if (it != frame_index.end()) sources_of[i].push_back(it->second);
@@ -647,7 +647,7 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
             std::lock_guard<std::mutex> lock(mutex);
             frame_results[fi] = std::move(fr);
             frame_done[fi] = 1;
-            for (size_t j : temporal.enabled ? needed_by[fi] : std::vector<size_t>{}) {
+            for (size_t j : needed_by[fi]) {  // empty without the temporal stage
               if (temporal_claimed[j] || !frame_done[j]) continue;
               bool all = true;
               for (size_t k : sources_of[j]) all = all && frame_done[k];

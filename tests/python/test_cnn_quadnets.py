@@ -453,8 +453,9 @@ def test_multiview_check_labels_more_of_a_heldout_capture(heldout_capture, tmp_p
 
 def test_reading_across_cameras_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):
     """configs/cnn.yaml's `multiview.read_across` on the held-out scene: squares read unsure in one camera and read
-    the same on the same square in another, confirmed by the frame's points, label more visible corners than the
-    same run without it, with no wrong id and no wrong 3D point; the image results keep the unsure squares."""
+    the same on the same square in another, confirmed by the frame's points, label at least the visible corners of
+    the same run without it (on 4 cameras nothing more; labelbench's 16 gain), with no wrong id and no wrong 3D
+    point; the path runs, and the image results keep the unsure squares."""
     import suitcap
     from suitcap import eval as ev
 
