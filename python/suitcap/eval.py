@@ -302,6 +302,7 @@ def _score_labels(T: dict, det: np.ndarray, labels, tol) -> dict:
     correct_ids = set()
     wrong_list = []
     finite = np.nonzero(np.isfinite(txy).all(1))[0]
+    vis_ids = finite[state[finite] == "visible"]
     for ci, cid in labels:
         near = False
         if 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
@@ -314,9 +315,16 @@ def _score_labels(T: dict, det: np.ndarray, labels, tol) -> dict:
             n_amb_ok += 1
             continue
         n_wrong += 1
-        n_wrong_invis += int(near)
-        if not near and 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
-            n_misloc += int(np.linalg.norm(det[ci] - txy[cid]) <= MISLOCATED_PX)
+        # A detection within tol of a visible corner of another id is that corner: the label names the wrong
+        # one, even where the claimed corner hides right behind it (an occluding contour).
+        other = False
+        if 0 <= ci < len(det) and len(vis_ids):
+            dv = np.linalg.norm(txy[vis_ids] - det[ci], axis=1)
+            other = bool(((dv <= tol) & (vis_ids != cid)).any())
+        if not other:
+            n_wrong_invis += int(near)
+            if not near and 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
+                n_misloc += int(np.linalg.norm(det[ci] - txy[cid]) <= MISLOCATED_PX)
         w = {"camera": T["camera"], "frame": T["frame"], "corner_index": ci, "claimed_id": cid}
         if 0 <= ci < len(det) and len(finite):
             d = np.linalg.norm(txy[finite] - det[ci], axis=1)
@@ -332,7 +340,8 @@ def _score_labels(T: dict, det: np.ndarray, labels, tol) -> dict:
         "labels_wrong_near_invisible_truth": n_wrong_invis,
         # the claimed corner is 1.5-3 px from the detection (localisation, folds), not another corner's id
         "labels_wrong_mislocated": n_misloc,
-        # the rest: the label names a suit corner that is not there
+        # the rest: the label names a suit corner that is not there, or the detection is a visible corner of
+        # another id (in front of the claimed one, or beside it)
         "labels_wrong_id": n_wrong - n_wrong_invis - n_misloc,
         "labels_ambiguous_correct": n_amb_ok,
         "labeled_ids": len(correct_ids),

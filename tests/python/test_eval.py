@@ -701,6 +701,26 @@ def test_ambiguous_corners_and_square_states():
     assert r["fully_visible_squares"] == 1  # only the "fully_visible" square is a positive
 
 
+def test_a_label_on_a_visible_corner_in_front_of_its_hidden_one_is_a_wrong_id():
+    """At an occluding contour the claimed corner can hide right behind a visible corner of another id: a label of
+    the hidden id on that detection names the wrong corner, whether or not its own truth is within tau."""
+    corners = [
+        {"id": 0, "xy": [50.0, 50.0], "state": "visible"},  # in front
+        {"id": 1, "xy": [50.6, 50.2], "state": "hidden"},  # behind it, within tau of the detection
+        {"id": 2, "xy": [90.0, 50.0], "state": "hidden"},  # behind nothing that is listed
+        {"id": 3, "xy": [130.0, 50.0], "state": "visible"},
+        {"id": 4, "xy": [132.0, 50.0], "state": "visible"},  # 2 px beside corner 3
+    ]
+    truth = {"camera": "c", "frame": 0, "corners": corners, "squares": [], "ignore_xy": []}
+    det = [[50.1, 50.0], [90.2, 50.0], [130.0, 50.0]]
+    r = E.eval_image(truth, {"corners": det, "labels": [[0, 1], [1, 2], [2, 4]], "quads": []})
+    assert r["labels_wrong"] == 3
+    # [0, 1]: det 0 is corner 0 -> wrong id; [1, 2]: nothing visible there -> hidden; [2, 4]: det 2 is corner 3,
+    # 2 px from corner 4 -> wrong id, not mislocated
+    assert r["labels_wrong_near_invisible_truth"] == 1
+    assert (r["labels_wrong_mislocated"], r["labels_wrong_id"]) == (0, 2)
+
+
 def test_new_truth_fields_are_accepted(clean_capture, tmp_path):
     """state / disp_mm / pose / time_s and a calib/ folder change nothing when consistent."""
     cap2 = tmp_path / "cap2"

@@ -7,8 +7,9 @@ Renders ``--captures`` tiny-preset studio captures (640×480 crops of 4000×2160
 ring cameras, ``--frames`` frames each) of new actors (seeds 5001, 5002, ...) in the held-out
 glyph styles, cycling through the motions, runs the whole pipeline (``suitcap-run``'s code, the
 given config) on each and scores it with ``suitcap eval``. Resumable: a capture whose
-``eval.json`` exists is not redone. Prints per capture and in total: visible corners, labeled
-2D corners, wrong labels, the labeled fraction of visible corners, and the 3D points; with the config's
+``eval.json`` exists is not redone; ``--rescore`` scores the runs in DIR again without running
+anything (after a change of the scorer). Prints per capture and in total: visible corners, labeled 2D
+corners, wrong labels, the labeled fraction of visible corners, and the 3D points; with the config's
 ``multiview.enabled``, the same for the labels after the multi-view check (the frames' ``labels``), and with
 ``temporal.enabled`` after the temporal propagation (``temporal/<f>.json``, with its 3D points).
 Wrong labels are split as ``suitcap eval`` splits them: wrong ids (the claimed corner is not there),
@@ -30,7 +31,14 @@ STAGE_KEYS = ("labels", "labeled_ids", "wrong", "wrong_id", "wrong_near_invisibl
 
 
 def run(
-    out: Path, captures: int, frames: int, config: Path, seed0: int = 5001, progress=True, render_only=False
+    out: Path,
+    captures: int,
+    frames: int,
+    config: Path,
+    seed0: int = 5001,
+    progress=True,
+    render_only=False,
+    rescore=False,
 ) -> dict:
     import suitcap
     from suitcap import eval as ev
@@ -45,7 +53,10 @@ def run(
         seed = seed0 + k
         cap = out / f"cap-{seed}"
         res = cap / "eval.json"
-        if not res.is_file():
+        if rescore:
+            if not (cap / "run" / "frames").is_dir():
+                raise SystemExit(f"labelbench: --rescore: {cap / 'run'} holds no pipeline run")
+        if rescore or not res.is_file():
             params = {"keep_cameras": 16, "frames": frames, "motion": MOTIONS[k % len(MOTIONS)], "styles": "heldout"}
             if not (cap / "capture" / "capture.json").is_file():
                 generate(cap / "capture", "tiny", seed, params, force=True, progress=False)
@@ -53,11 +64,12 @@ def run(
                 if progress:
                     print(f"[labelbench] rendered {k + 1}/{captures} ({time.time() - t0:.0f} s)", file=sys.stderr)
                 continue
-            images = str(cap / "capture" / "images" / "{camera}" / "{frame}.png")
-            core.run_capture(
-                str(config), str(cap / "capture" / "rig"), str(cap / "capture" / "suit.json"), images,
-                str(cap / "run"), [], list(suitcap.plugin_dirs()), False, True, True,
-            )  # fmt: skip
+            if not rescore:
+                images = str(cap / "capture" / "images" / "{camera}" / "{frame}.png")
+                core.run_capture(
+                    str(config), str(cap / "capture" / "rig"), str(cap / "capture" / "suit.json"), images,
+                    str(cap / "run"), [], list(suitcap.plugin_dirs()), False, True, True,
+                )  # fmt: skip
             r = ev.evaluate(cap / "capture", cap / "run", c3d=None)
             lab = dict(r["labels"], wrong_list=r["labels"]["wrong_list"][:200])
             rec = {"labels": lab, "points3d": r["points3d"], "seed": seed}
@@ -146,8 +158,11 @@ def main(argv=None) -> int:
     ap.add_argument("--config", type=Path, default=Path("configs/cnn.yaml"), help="relative to the working directory")
     ap.add_argument("--seed", type=int, default=5001, help="first actor seed")
     ap.add_argument("--render-only", action="store_true", help="only render the captures (for a later run)")
+    ap.add_argument(
+        "--rescore", action="store_true", help="score the runs already in OUT again (a scorer change); runs nothing"
+    )
     a = ap.parse_args(argv)
-    s = run(a.out, a.captures, a.frames, a.config, a.seed, render_only=a.render_only)
+    s = run(a.out, a.captures, a.frames, a.config, a.seed, render_only=a.render_only, rescore=a.rescore)
     if a.render_only:
         return 0
     t = s["total"]
