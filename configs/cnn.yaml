@@ -57,6 +57,11 @@ labeling:
   # the corner (rings around it correlate below 0 with their half turn): a false corner where an occluding contour
   # cuts the square's edge, which max_skew misses when the quad stays nearly square (docs/cnn.md "Session 13").
   min_symmetry: 0
+  # A label is dropped where every labeling quad through its detection turns more than 12 degrees from the image's
+  # white diagonal there: a quad that took a corner of the surface in front of an occluding contour for its own
+  # hidden one (docs/cnn.md "Session 23"; labelbench: wrong ids after the temporal stage 15 -> 9, labeled fraction
+  # 0.9248 -> 0.9243; chosen on seeds 6001-6004).
+  max_axis_deg: 12
 triangulator:
   plugin: ransac
 # After each frame's triangulation, every 3D point says where its corner is in every camera: labels the other

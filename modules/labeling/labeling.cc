@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <map>
+#include <opencv2/imgproc.hpp>
 #include <set>
 
 #include "util/error.h"
@@ -47,6 +49,10 @@ bool LabelingOptions::Check(std::string* error) const {
     *error = "'min_symmetry': must be in [-1, 1] (-1: off)";
     return false;
   }
+  if (!(max_axis_deg >= 0 && max_axis_deg <= 90)) {
+    *error = "'max_axis_deg': must be in [0, 90] (0: off)";
+    return false;
+  }
   return true;
 }
 
@@ -77,7 +83,10 @@ OptionBinder<LabelingOptions> LabelingOptions::Binder() {
       .Add("min_symmetry", &LabelingOptions::min_symmetry,
            "drop the labels one quad alone (or square completion) gave where the image is less point "
            "symmetric about the corner than this (the correlation of rings around it with their half turn; "
-           "-1: off)");
+           "-1: off)")
+      .Add("max_axis_deg", &LabelingOptions::max_axis_deg,
+           "drop a label where every labeling quad through its detection turns more than this from the "
+           "image's white diagonal there (degrees; 0: off)");
   return b;
 }
 
@@ -534,6 +543,99 @@ void DropAsymmetricLabels(const cv::Mat& grey, const std::vector<Corner>& corner
     }
     if (side > 0 && CornerSymmetry(grey, corners[det].x, corners[det].y, side) < options.min_symmetry) {
       ++result->counts.asymmetric_dropped;
+      continue;
+    }
+    kept.emplace_back(det, id);
+  }
+  result->labels = std::move(kept);
+}
+
+namespace {
+
+// The 15-tap kernels of cv::GaussianBlur (sigma 1.5: 13 taps) followed by the 3-tap Sobel kernels, as
+// correlations: smooth ([1 2 1]), first ([-1 0 1]) and second ([1 -2 1]) derivative.
+struct AxisKernels {
+  static constexpr int kR = 7;
+  std::array<double, 2 * kR + 1> smooth{}, d1{}, d2{};
+  AxisKernels() {
+    const cv::Mat g = cv::getGaussianKernel(13, 1.5, CV_64F);
+    const auto gauss = [&](int u) { return std::abs(u) <= 6 ? g.at<double>(u + 6) : 0.0; };
+    for (int u = -kR; u <= kR; ++u) {
+      // K(u) = sum_s S(s) g(u - s)
+      smooth[u + kR] = gauss(u + 1) + 2 * gauss(u) + gauss(u - 1);
+      d1[u + kR] = -gauss(u + 1) + gauss(u - 1);
+      d2[u + kR] = gauss(u + 1) - 2 * gauss(u) + gauss(u - 1);
+    }
+  }
+};
+
+}  // namespace
+
+double CornerAxis(const cv::Mat& grey, double x, double y) {
+  CV_Assert(grey.type() == CV_8UC1 && !grey.empty());
+  static const AxisKernels k;
+  constexpr int kR = AxisKernels::kR;
+  cv::Mat patch;  // (2 kR + 1)^2 around the point, bilinear, borders replicated
+  cv::getRectSubPix(grey, cv::Size(2 * kR + 1, 2 * kR + 1),
+                    cv::Point2f(static_cast<float>(x), static_cast<float>(y)), patch, CV_32F);
+  double hxx = 0, hyy = 0, hxy = 0;
+  for (int r = 0; r <= 2 * kR; ++r) {
+    const float* row = patch.ptr<float>(r);
+    double sm = 0, d1 = 0, d2 = 0;  // the row against each x kernel
+    for (int c = 0; c <= 2 * kR; ++c) {
+      sm += k.smooth[c] * row[c];
+      d1 += k.d1[c] * row[c];
+      d2 += k.d2[c] * row[c];
+    }
+    hxx += k.smooth[r] * d2;
+    hyy += k.d2[r] * sm;
+    hxy += k.d1[r] * d1;
+  }
+  const double tr = 0.5 * (hxx + hyy);
+  const double dd = std::sqrt(0.25 * (hxx - hyy) * (hxx - hyy) + hxy * hxy);
+  // Flat (rounding only; a junction's eigenvalues are grey levels per px^2) or not a saddle: no axis.
+  if (dd < 1e-3 || !(tr + dd > 0 && tr - dd < 0)) return std::numeric_limits<double>::quiet_NaN();
+  return 0.5 * std::atan2(2 * hxy, hxx - hyy);
+}
+
+double QuadCornerAxisDeviation(const cv::Mat& grey, const std::vector<Corner>& corners,
+                               const std::array<int, 4>& q, int t) {
+  constexpr double kPi = 3.14159265358979323846;
+  const Corner& c = corners[q[t]];
+  const Corner& next = corners[q[(t + 1) % 4]];
+  const Corner& prev = corners[q[(t + 3) % 4]];
+  const double ux = next.x - c.x, uy = next.y - c.y, vx = prev.x - c.x, vy = prev.y - c.y;
+  const double lu = std::hypot(ux, uy), lv = std::hypot(vx, vy);
+  const double axis = CornerAxis(grey, c.x, c.y);
+  if (!(lu > 0 && lv > 0) || std::isnan(axis)) return 90.0;
+  const double bisector = std::atan2(uy / lu + vy / lv, ux / lu + vx / lv);
+  double d = std::fmod(std::abs(bisector - axis), kPi);  // lines: modulo a half turn
+  if (d > kPi / 2) d = kPi - d;
+  return d * 180.0 / kPi;
+}
+
+void DropMisalignedLabels(const cv::Mat& grey, const std::vector<Corner>& corners,
+                          const LabelingOptions& options, LabelingResult* result) {
+  if (options.max_axis_deg <= 0 || result->labels.empty()) return;
+  std::map<int, std::vector<std::pair<int, int>>> quads_of;  // detection -> (labeling quad, its corner)
+  for (int k = 0; k < static_cast<int>(result->quads.size()); ++k) {
+    for (int t = 0; t < 4; ++t) quads_of[result->quads[k].corners[t]].emplace_back(k, t);
+  }
+  std::vector<std::pair<int, int>> kept;
+  kept.reserve(result->labels.size());
+  for (const auto& [det, id] : result->labels) {
+    const auto it = quads_of.find(det);
+    bool aligned = it == quads_of.end();  // completed labels: no quad to compare with
+    if (!aligned) {
+      for (const auto& [k, t] : it->second) {
+        if (QuadCornerAxisDeviation(grey, corners, result->quads[k].corners, t) <= options.max_axis_deg) {
+          aligned = true;
+          break;
+        }
+      }
+    }
+    if (!aligned) {
+      ++result->counts.misaligned_dropped;
       continue;
     }
     kept.emplace_back(det, id);

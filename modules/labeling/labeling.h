@@ -90,6 +90,13 @@ struct LabelingOptions {
   // that quad's (the completing square's) mean side is below this. -1 = off (a correlation is never
   // below -1).
   double min_symmetry = -1.0;
+  // Corner orientation (DropMisalignedLabels, after DropAsymmetricLabels): at an X-junction the image's
+  // white diagonal (CornerAxis) bisects the two edges, so it runs along the bisector of the quad's sides
+  // at that corner. A quad whose corner is a detection of another surface (an occluding contour cuts
+  // the square and hides its corner next to a corner of the surface in front) has the other
+  // surface's axis there. A label is dropped when every labeling quad containing its detection is off
+  // the image's axis by more than this many degrees. 0 = off.
+  double max_axis_deg = 0.0;
 
   bool Check(std::string* error) const;
   static OptionBinder<LabelingOptions> Binder();
@@ -120,6 +127,7 @@ struct LabelingCounts {
   int skewed_dropped = 0;         // labels dropped by max_skew
   int completed = 0;              // labels added by square completion
   int asymmetric_dropped = 0;     // labels dropped by min_symmetry (DropAsymmetricLabels)
+  int misaligned_dropped = 0;     // labels dropped by max_axis_deg (DropMisalignedLabels)
 };
 
 struct LabelingResult {
@@ -156,6 +164,23 @@ double CornerSymmetry(const cv::Mat& grey, double x, double y, double side);
 // that two quads agree on are kept. No-op when min_symmetry <= -1. `grey`: the 8-bit image the corners
 // were detected in.
 void DropAsymmetricLabels(const cv::Mat& grey, const std::vector<Corner>& corners,
+                          const LabelingOptions& options, LabelingResult* result);
+
+// The direction (radians, modulo pi) of the white diagonal of the image at (x, y): the eigenvector of
+// the larger eigenvalue of the Hessian of the image smoothed with a Gaussian of sigma 1.5 px (Sobel
+// second derivatives). At an X-junction it bisects the two white squares. NaN where the Hessian is not
+// a saddle (both eigenvalues of one sign) or the patch is flat.
+double CornerAxis(const cv::Mat& grey, double x, double y);
+
+// The angle (degrees, [0, 90]) between CornerAxis at the quad's corner `t` (0-3) and the bisector of the
+// quad's two sides there. 90 where CornerAxis is NaN.
+double QuadCornerAxisDeviation(const cv::Mat& grey, const std::vector<Corner>& corners,
+                               const std::array<int, 4>& q, int t);
+
+// The max_axis_deg step: drops the labels whose detection lies in labeling quads (result->quads) that
+// all deviate from the image's axis there by more than options.max_axis_deg (counted in
+// misaligned_dropped). Completed labels (in no quad) are kept. No-op when max_axis_deg <= 0.
+void DropMisalignedLabels(const cv::Mat& grey, const std::vector<Corner>& corners,
                           const LabelingOptions& options, LabelingResult* result);
 
 }  // namespace suitcap

@@ -471,7 +471,7 @@ TEST(LabelingOptions, CheckAndBinder) {
   // The binder exposes the options with their defaults (parsing through it
   // is tested with the config, modules/pipeline/config_test.cc).
   const std::vector<OptionDesc> d = LabelingOptions::Binder().Describe();
-  ASSERT_EQ(d.size(), 11u);
+  ASSERT_EQ(d.size(), 12u);
   EXPECT_EQ(d[0].name, "min_confidence");
   EXPECT_EQ(d[0].type, OptionType::kDouble);
   EXPECT_EQ(d[0].default_value, "0");
@@ -496,12 +496,20 @@ TEST(LabelingOptions, CheckAndBinder) {
   EXPECT_EQ(d[9].default_value, "0.95");
   EXPECT_EQ(d[10].name, "min_symmetry");
   EXPECT_EQ(d[10].default_value, "-1");
+  EXPECT_EQ(d[11].name, "max_axis_deg");
+  EXPECT_EQ(d[11].default_value, "0");
   bad = LabelingOptions();
   bad.min_symmetry = 1.5;
   EXPECT_FALSE(bad.Check(&error));
   EXPECT_NE(error.find("'min_symmetry'"), std::string::npos) << error;
   bad.min_symmetry = -1.01;
   EXPECT_FALSE(bad.Check(&error));
+  for (double v : {-1.0, 91.0}) {
+    bad = LabelingOptions();
+    bad.max_axis_deg = v;
+    EXPECT_FALSE(bad.Check(&error)) << v;
+    EXPECT_NE(error.find("'max_axis_deg'"), std::string::npos) << error;
+  }
 }
 
 // Detections at their grid positions (20 px squares), numbered as above.
@@ -731,6 +739,107 @@ TEST(Labeling, MinSymmetryDropsOnlyAsymmetricCornersOneQuadGave) {
   want.pop_back();
   EXPECT_EQ(completed.labels, want);
   EXPECT_EQ(completed.counts.asymmetric_dropped, 2);
+}
+
+// An X-junction turned by `deg` painted over a disc of radius 9 px about (x, y): white where both
+// coordinates along the turned axes have one sign (4 x 4 samples a pixel), so its white diagonal runs at
+// deg + 45 degrees.
+void PaintJunction(cv::Mat* img, double x, double y, double deg) {
+  const double a = deg * 3.14159265358979323846 / 180, ca = std::cos(a), sa = std::sin(a);
+  for (int py = cvFloor(y) - 9; py <= cvCeil(y) + 9; ++py) {
+    for (int px = cvFloor(x) - 9; px <= cvCeil(x) + 9; ++px) {
+      if (std::hypot(px - x, py - y) > 9) continue;
+      double white = 0;
+      for (int sy = 0; sy < 4; ++sy) {
+        for (int sx = 0; sx < 4; ++sx) {
+          const double dx = px - 0.375 + 0.25 * sx - x, dy = py - 0.375 + 0.25 * sy - y;
+          const double u = ca * dx + sa * dy, v = -sa * dx + ca * dy;
+          white += ((u > 0) == (v > 0)) / 16.0;
+        }
+      }
+      img->at<uint8_t>(py, px) = static_cast<uint8_t>(std::lround(25 + 205 * white));
+    }
+  }
+}
+
+double AngleDiffDeg(double a_rad, double b_deg) {
+  double d = std::fmod(std::abs(a_rad * 180 / 3.14159265358979323846 - b_deg), 180.0);
+  return std::min(d, 180 - d);
+}
+
+TEST(CornerAxis, IsTheWhiteDiagonalOfAnXJunction) {
+  for (double deg : {0.0, 17.0, 33.0, 60.0, 100.0}) {
+    cv::Mat img(40, 40, CV_8UC1, cv::Scalar(128));
+    PaintJunction(&img, 20.3, 19.6, deg);
+    EXPECT_LT(AngleDiffDeg(CornerAxis(img, 20.3, 19.6), deg + 45), 2.0) << deg;
+    // 0.4 px off the junction it still points the same way.
+    EXPECT_LT(AngleDiffDeg(CornerAxis(img, 20.6, 19.3), deg + 45), 5.0) << deg;
+  }
+  const cv::Mat board =
+      BoardImage(4, 4);  // white squares (i + j even) meet at 45 degrees at (2, 2), at 135 at (2, 1)
+  EXPECT_LT(AngleDiffDeg(CornerAxis(board, 49.5, 49.5), 45), 2.0);
+  EXPECT_LT(AngleDiffDeg(CornerAxis(board, 49.5, 29.5), 135), 2.0);
+  const cv::Mat flat(40, 40, CV_8UC1, cv::Scalar(100));
+  EXPECT_TRUE(std::isnan(CornerAxis(flat, 20, 20)));
+  CornerAxis(board, 0.5, 0.5);  // at the border: replicated, read in bounds (ASan)
+}
+
+TEST(Labeling, MaxAxisDegDropsLabelsWhoseQuadsAllMissTheImagesAxis) {
+  cv::Mat img = BoardImage(6, 5);
+  const auto g = [](int i, int j) { return Corner{9.5 + 20 * i, 9.5 + 20 * j, 1.0}; };
+  // White squares (1, 1) = detections 0 1 2 3 and (2, 2) = 2 4 5 6 share detection 2. At detections 2 and 5
+  // the image is another surface's junction, turned by 40 degrees (an occluding contour hides the board's
+  // corner right behind it). Quad 2 is that surface's square at detection 2 (its other corners, 7-9, carry no
+  // label). Detection 10 is in no quad (as square completion labels).
+  std::vector<Corner> corners = {g(1, 1), g(2, 1), g(2, 2), g(1, 2), g(3, 2), g(3, 3), g(2, 3)};
+  const double a = 40 * 3.14159265358979323846 / 180;
+  const auto turned = [&](double u, double v) {
+    return Corner{corners[2].x + u * std::cos(a) - v * std::sin(a),
+                  corners[2].y + u * std::sin(a) + v * std::cos(a), 1.0};
+  };
+  corners.push_back(turned(20, 0));
+  corners.push_back(turned(20, 20));
+  corners.push_back(turned(0, 20));
+  corners.push_back(g(4, 4));
+  PaintJunction(&img, corners[2].x, corners[2].y, 40);
+  PaintJunction(&img, corners[5].x, corners[5].y, 40);
+  for (int t = 0; t < 4; ++t)
+    EXPECT_LT(QuadCornerAxisDeviation(img, corners, {0, 1, 2, 3}, t) * (t != 2), 3.0);
+  EXPECT_NEAR(QuadCornerAxisDeviation(img, corners, {0, 1, 2, 3}, 2), 40, 3);
+  EXPECT_NEAR(QuadCornerAxisDeviation(img, corners, {2, 4, 5, 6}, 2), 40, 3);
+  EXPECT_LT(QuadCornerAxisDeviation(img, corners, {2, 7, 8, 9}, 0), 3.0);
+
+  LabelingResult r;
+  r.quads.resize(3);
+  r.quads[0].corners = {0, 1, 2, 3};
+  r.quads[1].corners = {2, 4, 5, 6};
+  r.quads[2].corners = {2, 7, 8, 9};
+  for (int d : {0, 1, 2, 3, 4, 5, 6, 10}) r.labels.emplace_back(d, 100 + d);
+  const LabelingResult before = r;
+
+  LabelingOptions off;  // max_axis_deg 0
+  DropMisalignedLabels(img, corners, off, &r);
+  EXPECT_EQ(r.labels, before.labels);
+
+  LabelingOptions on;
+  on.max_axis_deg = 20;
+  DropMisalignedLabels(img, corners, on, &r);  // 2 is kept: quad 2 fits it
+  std::vector<std::pair<int, int>> want = before.labels;
+  want.erase(want.begin() + 5);
+  EXPECT_EQ(r.labels, want);
+  EXPECT_EQ(r.counts.misaligned_dropped, 1);
+
+  LabelingResult two = before;
+  two.quads.pop_back();  // without quad 2, no quad fits detection 2
+  DropMisalignedLabels(img, corners, on, &two);
+  want.erase(want.begin() + 2);
+  EXPECT_EQ(two.labels, want);
+  EXPECT_EQ(two.counts.misaligned_dropped, 2);
+
+  on.max_axis_deg = 45;  // looser than the turn: nothing dropped
+  LabelingResult loose = before;
+  DropMisalignedLabels(img, corners, on, &loose);
+  EXPECT_EQ(loose.labels, before.labels);
 }
 
 }  // namespace

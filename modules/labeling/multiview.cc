@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <optional>
 #include <unordered_map>
 #include <unordered_set>
 
@@ -72,6 +73,10 @@ bool MultiviewOptions::Check(std::string* error) const {
   }
   if (relabel_min_support < 1 || relabel_min_support > 4) {
     *error = "'relabel_min_support': must be in [1, 4]";
+    return false;
+  }
+  if (!(max_axis_deg >= 0 && max_axis_deg <= 90)) {
+    *error = "'max_axis_deg': must be in [0, 90] (0: off)";
     return false;
   }
   if (read_unread && !read_across) {
@@ -144,7 +149,10 @@ OptionBinder<MultiviewOptions> MultiviewOptions::Binder() {
            "and check "
            "again")
       .Add("relabel_min_support", &MultiviewOptions::relabel_min_support,
-           "... labeled corners that must name an unread square's code and orientation (1-4)");
+           "... labeled corners that must name an unread square's code and orientation (1-4)")
+      .Add("max_axis_deg", &MultiviewOptions::max_axis_deg,
+           "drop a label whose detection's white diagonal turns more than this from the bisector of each of "
+           "its point's white squares as the frame's points project (degrees; 0: off)");
   return b;
 }
 
@@ -156,6 +164,7 @@ MultiviewCounts& MultiviewCounts::operator+=(const MultiviewCounts& o) {
   dropped_contradicted += o.dropped_contradicted;
   dropped_unverified += o.dropped_unverified;
   dropped_overruled += o.dropped_overruled;
+  dropped_misaligned += o.dropped_misaligned;
   completed_points += o.completed_points;
   completed_labels += o.completed_labels;
   read_codes += o.read_codes;
@@ -185,6 +194,78 @@ std::vector<std::vector<CornerId>> GridNeighbours(const Suit& suit) {
     n.erase(std::unique(n.begin(), n.end()), n.end());
   }
   return nb;
+}
+
+std::vector<std::vector<std::array<CornerId, 2>>> WhiteSquareSides(const Suit& suit) {
+  std::vector<std::vector<std::array<CornerId, 2>>> sides(suit.num_corners());
+  for (const auto& code : suit.codes()) {
+    const auto& c = code.corners;
+    for (int t = 0; t < 4; ++t) {
+      if (c[t] < 0 || c[t] >= suit.num_corners()) continue;
+      sides[c[t]].push_back({c[(t + 1) % 4], c[(t + 3) % 4]});
+    }
+  }
+  return sides;
+}
+
+int DropMisalignedViewLabels(const Rig& rig, const std::vector<std::vector<std::array<CornerId, 2>>>& sides,
+                             const std::vector<Point3>& points, double max_axis_deg,
+                             std::vector<ViewLabels>* views) {
+  if (max_axis_deg <= 0) return 0;
+  constexpr double kPi = 3.14159265358979323846;
+  std::unordered_map<int, size_t> point_of;
+  for (size_t i = 0; i < points.size(); ++i) point_of[points[i].corner_id] = i;
+  int dropped = 0;
+  for (ViewLabels& v : *views) {
+    if (v.axes == nullptr || v.axes->size() != v.corners->size()) continue;
+    const Camera& cam = rig[v.camera];
+    std::unordered_map<size_t, std::optional<Eigen::Vector2d>> uv_of;  // point -> its projection
+    auto project = [&](size_t i) -> const std::optional<Eigen::Vector2d>& {
+      auto [it, fresh] = uv_of.try_emplace(i);
+      if (fresh) {
+        Eigen::Vector2d uv;
+        if (cam.Project(points[i].xyz_mm, &uv) && uv.allFinite()) it->second = uv;
+      }
+      return it->second;
+    };
+    std::vector<std::pair<int, int>> kept;
+    kept.reserve(v.labels.size());
+    for (const auto& [d, id] : v.labels) {
+      const auto ip = point_of.find(id);
+      if (ip == point_of.end() || id < 0 || id >= static_cast<int>(sides.size()) || d < 0 ||
+          d >= static_cast<int>(v.axes->size())) {
+        kept.emplace_back(d, id);
+        continue;
+      }
+      const std::optional<Eigen::Vector2d> p = project(ip->second);
+      const double axis = (*v.axes)[d];
+      bool tested = false, fits = false;
+      for (const auto& [a, b] : sides[id]) {
+        const auto ia = point_of.find(a), ib = point_of.find(b);
+        if (!p || ia == point_of.end() || ib == point_of.end()) continue;
+        const std::optional<Eigen::Vector2d> pa = project(ia->second), pb = project(ib->second);
+        if (!pa || !pb) continue;
+        const Eigen::Vector2d u = *pa - *p, w = *pb - *p;
+        if (!(u.norm() > 1e-9 && w.norm() > 1e-9)) continue;
+        tested = true;
+        if (std::isnan(axis)) continue;
+        const Eigen::Vector2d bis = u.normalized() + w.normalized();
+        double dev = std::fmod(std::abs(std::atan2(bis.y(), bis.x()) - axis), kPi);
+        if (dev > kPi / 2) dev = kPi - dev;
+        if (dev * 180 / kPi <= max_axis_deg) {
+          fits = true;
+          break;
+        }
+      }
+      if (tested && !fits) {
+        ++dropped;
+        continue;
+      }
+      kept.emplace_back(d, id);
+    }
+    v.labels = std::move(kept);
+  }
+  return dropped;
 }
 
 MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::vector<CornerId>>& neighbours,

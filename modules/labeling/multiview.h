@@ -74,6 +74,11 @@ struct MultiviewOptions {
   // named by `relabel_min_support` labeled corners; then the frame is triangulated and checked again.
   bool relabel = false;
   int relabel_min_support = 2;
+  // Corner orientation in 3D (DropMisalignedViewLabels), before the frame's last triangulation and after
+  // the temporal stage's additions: a label whose point's white squares have their two side neighbours
+  // triangulated must have, at its detection, the image's white diagonal (ImageResult::corner_axes) within
+  // this many degrees of the bisector of one square's projected sides. 0 = off.
+  double max_axis_deg = 0;
 
   bool Check(std::string* error) const;
   static OptionBinder<MultiviewOptions> Binder();
@@ -83,6 +88,8 @@ struct MultiviewOptions {
 struct ViewLabels {
   int camera = -1;
   const std::vector<Corner>* corners = nullptr;
+  // CornerAxis of each detection (radians, NaN: none; ImageResult::corner_axes), or null: not known.
+  const std::vector<float>* axes = nullptr;
   std::vector<std::pair<int, int>> labels;
 };
 
@@ -94,6 +101,7 @@ struct MultiviewCounts {
   int dropped_contradicted = 0;  // other cameras claimed the id too, and no point came of it
   int dropped_unverified = 0;    // no other camera labeled the id (drop_unverified)
   int dropped_overruled = 0;     // ... and a point of another id is seen at its detection (overrule)
+  int dropped_misaligned = 0;    // the detection's axis misses its point's white squares (max_axis_deg)
   int completed_points = 0;      // points that square completion in 3D added
   int completed_labels = 0;      // ... and the labels they gave
   int read_codes = 0;            // codes read across cameras (read_across)
@@ -111,6 +119,18 @@ struct MultiviewCounts {
 
 // The corners that share an edge of a square of the checkerboard with each corner.
 std::vector<std::vector<CornerId>> GridNeighbours(const Suit& suit);
+
+// For each corner, its white squares' two side neighbours there: {next, previous} along each code square
+// that contains it.
+std::vector<std::vector<std::array<CornerId, 2>>> WhiteSquareSides(const Suit& suit);
+
+// The multiview.max_axis_deg step: drops each label of `views` (those with axes) whose id has a point in
+// `points` and at least one white square whose two side neighbours have points, when the detection's axis
+// is more than `max_axis_deg` from the bisector of every such square's projected sides at the point's
+// projection (a NaN axis fits none). Returns the labels dropped.
+int DropMisalignedViewLabels(const Rig& rig, const std::vector<std::vector<std::array<CornerId, 2>>>& sides,
+                             const std::vector<Point3>& points, double max_axis_deg,
+                             std::vector<ViewLabels>* views);
 
 // Checks and completes `views`' labels against `points` (the frame's triangulation from those labels).
 MultiviewCounts CheckLabelsAcrossViews(const Rig& rig, const std::vector<std::vector<CornerId>>& neighbours,

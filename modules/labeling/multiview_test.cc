@@ -5,6 +5,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "camera/testing.h"
 #include "labeling/testing.h"
@@ -305,6 +306,66 @@ TEST(Multiview, OptionsAreChecked) {
   o.min_cos = std::nan("");
   EXPECT_FALSE(o.Check(&err));
   EXPECT_NE(err.find("min_cos"), std::string::npos);
+  o = MultiviewOptions();
+  o.max_axis_deg = 91;
+  EXPECT_FALSE(o.Check(&err));
+  EXPECT_NE(err.find("max_axis_deg"), std::string::npos);
+}
+
+TEST(Multiview, WhiteSquareSidesListEachCodeSquaresNeighboursAtACorner) {
+  const auto sides = WhiteSquareSides(GridSuit());
+  ASSERT_EQ(sides.size(), 16u);
+  // Corner 5 is AB's bottom-right ([0, 1, 5, 4]) and EF's top-left ([5, 6, 10, 9]).
+  ASSERT_EQ(sides[5].size(), 2u);
+  EXPECT_EQ(sides[5][0], (std::array<CornerId, 2>{4, 1}));
+  EXPECT_EQ(sides[5][1], (std::array<CornerId, 2>{6, 9}));
+  EXPECT_EQ(sides[0].size(), 1u);
+}
+
+TEST(Multiview, MaxAxisDegDropsLabelsWhoseDetectionTurnsAwayFromTheirWhiteSquares) {
+  const Rig rig = MakeRig();
+  const Suit suit = GridSuit();
+  std::vector<Point3> pts = GridPoints();
+  const auto det = Detections(rig, 2, pts);
+  pts.erase(pts.begin());  // corner 0 has no point: corner 1's only white square (AB) cannot be tested
+  const auto sides = WhiteSquareSides(suit);
+  // Each detection's axis: the bisector of its first white square's projected sides, as CornerAxis finds
+  // it at an X-junction.
+  std::vector<float> axes(det.size(), 0.0f);
+  const auto at = [&](int id) {
+    Eigen::Vector2d q;
+    EXPECT_TRUE(rig[2].Project(GridPoints()[id].xyz_mm, &q));
+    return q;
+  };
+  for (int id = 0; id < 16; ++id) {
+    if (sides[id].empty()) continue;
+    const Eigen::Vector2d u = (at(sides[id][0][0]) - at(id)).normalized(),
+                          w = (at(sides[id][0][1]) - at(id)).normalized();
+    axes[id] = static_cast<float>(std::atan2(u.y() + w.y(), u.x() + w.x()));
+  }
+  const float turn = static_cast<float>(40 * 3.14159265358979323846 / 180);
+  axes[5] += turn;                                    // another surface's junction at 5's projection
+  axes[6] = std::numeric_limits<float>::quiet_NaN();  // no saddle at all
+  axes[1] += turn;                                    // untestable: kept
+  std::vector<ViewLabels> views(1);
+  views[0].camera = 2;
+  views[0].corners = &det;
+  for (int id = 0; id < 16; ++id) views[0].labels.emplace_back(id, id);
+  const auto before = views[0].labels;
+
+  EXPECT_EQ(DropMisalignedViewLabels(rig, sides, pts, 0, &views), 0);   // off
+  EXPECT_EQ(DropMisalignedViewLabels(rig, sides, pts, 12, &views), 0);  // no axes: nothing known
+  EXPECT_EQ(views[0].labels, before);
+
+  views[0].axes = &axes;
+  EXPECT_EQ(DropMisalignedViewLabels(rig, sides, pts, 12, &views), 2);
+  auto want = before;
+  want.erase(want.begin() + 6);
+  want.erase(want.begin() + 5);
+  EXPECT_EQ(views[0].labels, want);  // 0 (no point) and 1 (untestable) stay
+
+  views[0].labels = before;
+  EXPECT_EQ(DropMisalignedViewLabels(rig, sides, pts, 45, &views), 1);  // 40 degrees fit; NaN never does
 }
 
 }  // namespace

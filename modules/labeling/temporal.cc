@@ -96,6 +96,7 @@ TemporalCounts& TemporalCounts::operator+=(const TemporalCounts& o) {
   labels_added += o.labels_added;
   check_added += o.check_added;
   seen_added += o.seen_added;
+  misaligned_dropped += o.misaligned_dropped;
   return *this;
 }
 

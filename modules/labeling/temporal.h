@@ -55,14 +55,15 @@ struct TemporalOptions {
 };
 
 struct TemporalCounts {
-  int predicted = 0;     // ids predicted from a source frame
-  int few_support = 0;   // ... not: fewer than min_support points around them in both frames
-  int bad_fit = 0;       // ... not: their support moved too far from rigidly
-  int proposed = 0;      // predicted ids with candidates in at least two cameras
-  int points_added = 0;  // triangulated and accepted
-  int labels_added = 0;  // labels those points gave
-  int check_added = 0;   // labels the multi-view check then added from the new points
-  int seen_added = 0;    // labels of ids the camera labeled in a source frame (LabelSeenBefore)
+  int predicted = 0;           // ids predicted from a source frame
+  int few_support = 0;         // ... not: fewer than min_support points around them in both frames
+  int bad_fit = 0;             // ... not: their support moved too far from rigidly
+  int proposed = 0;            // predicted ids with candidates in at least two cameras
+  int points_added = 0;        // triangulated and accepted
+  int labels_added = 0;        // labels those points gave
+  int check_added = 0;         // labels the multi-view check then added from the new points
+  int seen_added = 0;          // labels of ids the camera labeled in a source frame (LabelSeenBefore)
+  int misaligned_dropped = 0;  // labels then dropped by multiview.max_axis_deg (DropMisalignedViewLabels)
 
   TemporalCounts& operator+=(const TemporalCounts& o);
 };

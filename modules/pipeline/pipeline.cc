@@ -104,6 +104,11 @@ ImageResult Pipeline::ProcessImage(Worker& w, const cv::Mat& grey, const Suit& s
   auto t3 = Clock::now();
   r.labeling = LabelCorners(suit, cands.corners, accepted, config_.labeling, r.corners);
   DropAsymmetricLabels(grey, r.corners, config_.labeling, &r.labeling);
+  DropMisalignedLabels(grey, r.corners, config_.labeling, &r.labeling);
+  if (config_.multiview.enabled && config_.multiview.max_axis_deg > 0) {
+    r.corner_axes.reserve(r.corners.size());
+    for (const Corner& c : r.corners) r.corner_axes.push_back(static_cast<float>(CornerAxis(grey, c.x, c.y)));
+  }
   auto t4 = Clock::now();
   r.timings.corners_ms = Ms(t0, t1);
   r.timings.quads_ms = Ms(t1, t2);
@@ -121,6 +126,7 @@ FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
     ViewLabels v;
     v.camera = img->camera_index;
     v.corners = &img->corners;
+    v.axes = img->corner_axes.empty() ? nullptr : &img->corner_axes;
     v.labels = img->labeling.labels;
     views.push_back(std::move(v));
   }
@@ -172,6 +178,9 @@ FrameResult Pipeline::ProcessFrame(Worker& w, const Rig& rig, int frame,
         check();
       }
     }
+    if (mo.max_axis_deg > 0)
+      mc.dropped_misaligned +=
+          DropMisalignedViewLabels(rig, WhiteSquareSides(*suit), fr.points, mo.max_axis_deg, &views);
     obs = ObservationsOf(views);
     fr.num_observations = static_cast<int>(obs.size());
     fr.points = w.triangulator->Triangulate(rig, obs);
@@ -190,15 +199,16 @@ FrameResult Pipeline::PropagateFrame(Triangulator& triangulator, const Rig& rig,
   const auto t0 = Clock::now();
   FrameResult fr = frame;
   fr.temporal = true;
-  std::map<int, const std::vector<Corner>*> corners_of;  // Rig index -> detections
-  for (const ImageResult* img : images) corners_of[img->camera_index] = &img->corners;
+  std::map<int, const ImageResult*> image_of;  // Rig index -> image result
+  for (const ImageResult* img : images) image_of[img->camera_index] = img;
   std::vector<ViewLabels> views;
   for (const auto& [cam, labels] : frame.view_labels) {
-    const auto it = corners_of.find(cam);
-    if (it == corners_of.end()) continue;
+    const auto it = image_of.find(cam);
+    if (it == image_of.end()) continue;
     ViewLabels v;
     v.camera = cam;
-    v.corners = it->second;
+    v.corners = &it->second->corners;
+    v.axes = it->second->corner_axes.empty() ? nullptr : &it->second->corner_axes;
     v.labels = labels;
     views.push_back(std::move(v));
   }
@@ -229,6 +239,9 @@ FrameResult Pipeline::PropagateFrame(Triangulator& triangulator, const Rig& rig,
     for (const ViewLabels& v : views) seen.push_back(seen_by_camera[v.camera]);
     tc.seen_added = LabelSeenBefore(rig, fr.points, seen, config_.temporal, mo, &views);
   }
+  if ((tc.points_added > 0 || tc.seen_added > 0) && mo.max_axis_deg > 0)
+    tc.misaligned_dropped =
+        DropMisalignedViewLabels(rig, WhiteSquareSides(suit), fr.points, mo.max_axis_deg, &views);
   if (tc.points_added > 0 || tc.seen_added > 0) {
     // The frame is triangulated again; the labels of cameras a point rejects are dropped.
     const std::vector<Observation> obs = ObservationsOf(views);
@@ -259,6 +272,11 @@ std::string ImageResultToJson(const ImageResult& r, const std::string& image_pat
   json corners = json::array();
   for (const Corner& c : r.corners) corners.push_back({c.x, c.y, c.score});
   j["corners"] = std::move(corners);
+  if (!r.corner_axes.empty()) {
+    json axes = json::array();
+    for (float a : r.corner_axes) axes.push_back(std::isnan(a) ? json(nullptr) : json(Round(a, 1e4)));
+    j["corner_axes"] = std::move(axes);
+  }
   json quads = json::array();
   for (const AcceptedQuad& q : r.labeling.quads) {
     quads.push_back({{"code", q.code},
@@ -293,7 +311,8 @@ std::string ImageResultToJson(const ImageResult& r, const std::string& image_pat
                  {"misread_squares", lc.misread_squares},
                  {"skewed_dropped", lc.skewed_dropped},
                  {"completed", lc.completed},
-                 {"asymmetric_dropped", lc.asymmetric_dropped}};
+                 {"asymmetric_dropped", lc.asymmetric_dropped},
+                 {"misaligned_dropped", lc.misaligned_dropped}};
   j["timings_ms"] = {{"read", r.timings.read_ms},
                      {"corners", r.timings.corners_ms},
                      {"quads", r.timings.quads_ms},
@@ -316,6 +335,17 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& src)
     r.width = j.at("width").get<int>();
     r.height = j.at("height").get<int>();
     for (const auto& c : j.at("corners")) r.corners.push_back({c.at(0), c.at(1), c.at(2)});
+    if (j.contains("corner_axes")) {
+      const json& axes = j.at("corner_axes");
+      if (!axes.is_array() || axes.size() != r.corners.size()) {
+        ThrowInputError(src, "corner_axes", "one angle (or null) per detection in 'corners'");
+      }
+      for (const json& a : axes) {
+        if (!a.is_null() && !a.is_number())
+          ThrowInputError(src, "corner_axes", "an angle in radians or null");
+        r.corner_axes.push_back(a.is_null() ? std::numeric_limits<float>::quiet_NaN() : a.get<float>());
+      }
+    }
     for (const auto& q : j.at("quads")) {
       AcceptedQuad a;
       a.code = q.at("code").get<std::string>();
@@ -365,6 +395,7 @@ ImageResult ImageResultFromJson(const std::string& text, const std::string& src)
     r.labeling.counts.skewed_dropped = c.value("skewed_dropped", 0);
     r.labeling.counts.completed = c.value("completed", 0);
     r.labeling.counts.asymmetric_dropped = c.value("asymmetric_dropped", 0);
+    r.labeling.counts.misaligned_dropped = c.value("misaligned_dropped", 0);
     return r;
   } catch (const json::exception& e) {
     ThrowInputError(src, "", std::string("image result lacks a field: ") + e.what());
@@ -411,6 +442,7 @@ std::string FrameResultToJson(const FrameResult& r, const Rig& rig, const std::s
                       {"dropped_contradicted", c.dropped_contradicted},
                       {"dropped_unverified", c.dropped_unverified},
                       {"dropped_overruled", c.dropped_overruled},
+                      {"dropped_misaligned", c.dropped_misaligned},
                       {"completed_points", c.completed_points},
                       {"completed_labels", c.completed_labels},
                       {"read_codes", c.read_codes},
@@ -430,7 +462,8 @@ std::string FrameResultToJson(const FrameResult& r, const Rig& rig, const std::s
                      {"few_support", c.few_support},   {"bad_fit", c.bad_fit},
                      {"proposed", c.proposed},         {"points_added", c.points_added},
                      {"labels_added", c.labels_added}, {"check_added", c.check_added},
-                     {"seen_added", c.seen_added},     {"ms", Round(r.temporal_ms, 1e3)}};
+                     {"seen_added", c.seen_added},     {"misaligned_dropped", c.misaligned_dropped},
+                     {"ms", Round(r.temporal_ms, 1e3)}};
   }
   return j.dump(1) + "\n";
 }

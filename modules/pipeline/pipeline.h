@@ -38,6 +38,8 @@ struct ImageResult {
   int frame = -1;
   int width = 0, height = 0;
   std::vector<Corner> corners;
+  // With `multiview.max_axis_deg`: CornerAxis at each detection (radians, NaN: none), for the frame stage.
+  std::vector<float> corner_axes;
   int num_candidates = 0;
   CandidateQuadCounts candidate_counts;
   LabelingResult labeling;

@@ -174,6 +174,36 @@ TEST(Pipeline, ImageResultJsonKeepsHowEachQuadLabeled) {
       EXPECT_NE(std::string(e.what()).find("unsure_quads[].corners"), std::string::npos) << e.what();
     }
   }
+  EXPECT_TRUE(back.corner_axes.empty());  // without multiview.max_axis_deg there are none
+  EXPECT_FALSE(j.contains("corner_axes"));
+  {
+    // The detections' axes (multiview.max_axis_deg) round-trip; NaN is null; a wrong count or type names
+    // the field.
+    ImageResult a = r;
+    for (int i = 0; i < 8; ++i) a.corner_axes.push_back(i == 3 ? std::nanf("") : 0.25f * i - 1);
+    const nlohmann::json ja = nlohmann::json::parse(ImageResultToJson(a, "img.png", "hash", "stamp"));
+    EXPECT_TRUE(ja["corner_axes"][3].is_null());
+    const ImageResult ab = ImageResultFromJson(ja.dump(), "axes.json");
+    ASSERT_EQ(ab.corner_axes.size(), 8u);
+    for (int i = 0; i < 8; ++i) {
+      if (i == 3) {
+        EXPECT_TRUE(std::isnan(ab.corner_axes[i]));
+      } else {
+        EXPECT_NEAR(ab.corner_axes[i], a.corner_axes[i], 1e-4);
+      }
+    }
+    nlohmann::json short_list = ja, not_a_number = ja;
+    short_list["corner_axes"] = nlohmann::json::array({0.1, 0.2});
+    not_a_number["corner_axes"][0] = "x";
+    for (const nlohmann::json& jb : {short_list, not_a_number}) {
+      try {
+        ImageResultFromJson(jb.dump(), "axes.json");
+        FAIL() << "bad corner_axes accepted: " << jb["corner_axes"].dump();
+      } catch (const Error& e) {
+        EXPECT_NE(std::string(e.what()).find("corner_axes"), std::string::npos) << e.what();
+      }
+    }
+  }
   for (auto& q : j["quads"]) q.erase("source");
   for (const AcceptedQuad& q : ImageResultFromJson(j.dump(), "old.json").labeling.quads)
     EXPECT_EQ(q.source, QuadSource::kRead);
