@@ -317,15 +317,24 @@ def _score_labels(T: dict, det: np.ndarray, labels, tol) -> dict:
         n_wrong += 1
         # A detection within tol of a visible corner of another id is that corner: the label names the wrong
         # one, even where the claimed corner hides right behind it (an occluding contour).
-        other = False
+        other, other_id, other_px = False, None, None
         if 0 <= ci < len(det) and len(vis_ids):
             dv = np.linalg.norm(txy[vis_ids] - det[ci], axis=1)
-            other = bool(((dv <= tol) & (vis_ids != cid)).any())
+            dv[vis_ids == cid] = np.inf
+            k = int(np.argmin(dv))
+            if dv[k] <= tol:
+                other, other_id, other_px = True, int(vis_ids[k]), float(dv[k])
+        kind = "wrong_id"
         if not other:
-            n_wrong_invis += int(near)
-            if not near and 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
-                n_misloc += int(np.linalg.norm(det[ci] - txy[cid]) <= MISLOCATED_PX)
-        w = {"camera": T["camera"], "frame": T["frame"], "corner_index": ci, "claimed_id": cid}
+            if near:
+                kind = "truth_hidden"
+            elif 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
+                if np.linalg.norm(det[ci] - txy[cid]) <= MISLOCATED_PX:
+                    kind = "mislocated"
+        n_wrong_invis += kind == "truth_hidden"
+        n_misloc += kind == "mislocated"
+        w = {"camera": T["camera"], "frame": T["frame"], "corner_index": ci, "claimed_id": cid, "kind": kind}
+        w.update({"visible_other_id": other_id, "visible_other_px": other_px})
         if 0 <= ci < len(det) and len(finite):
             d = np.linalg.norm(txy[finite] - det[ci], axis=1)
             k = int(np.argmin(d))
@@ -907,7 +916,7 @@ def format_table(r: dict) -> str:
     for w in wl[:WRONG_LABELS_SHOWN]:
         lines.append(
             f"  wrong: {w['camera']}/{w['frame']:06d} corner {w['corner_index']} claims {w['claimed_id']}, "
-            f"nearest truth {_f(w['nearest_id'], '{}')} at {_f(w['nearest_px'])} px"
+            f"nearest truth {_f(w['nearest_id'], '{}')} at {_f(w['nearest_px'])} px ({w.get('kind', '-')})"
         )
     if len(wl) > WRONG_LABELS_SHOWN:
         lines.append(f"  ... {len(wl) - WRONG_LABELS_SHOWN} more in the JSON (labels.wrong_list)")

@@ -694,6 +694,7 @@ def test_ambiguous_corners_and_square_states():
     assert (r["labels_wrong_mislocated"], r["labels_wrong_id"]) == (0, 3)
     r2 = E.eval_image(truth, {"corners": [[12.0, 10.0]], "labels": [[0, 0]], "quads": []})  # 2 px off its corner
     assert (r2["labels_wrong"], r2["labels_wrong_mislocated"], r2["labels_wrong_id"]) == (1, 1, 0)
+    assert r2["_wrong_labels"][0]["kind"] == "mislocated"
     wl = {(w["corner_index"], w["claimed_id"]): w for w in r["_wrong_labels"]}
     assert wl[(2, 2)]["nearest_id"] == 2 and wl[(2, 2)]["nearest_state"] == "hidden"
     assert wl[(1, 0)]["nearest_id"] == 1 and wl[(1, 0)]["nearest_px"] == pytest.approx(0.3)
@@ -719,6 +720,10 @@ def test_a_label_on_a_visible_corner_in_front_of_its_hidden_one_is_a_wrong_id():
     # 2 px from corner 4 -> wrong id, not mislocated
     assert r["labels_wrong_near_invisible_truth"] == 1
     assert (r["labels_wrong_mislocated"], r["labels_wrong_id"]) == (0, 2)
+    kinds = {(w["corner_index"], w["claimed_id"]): w["kind"] for w in r["_wrong_labels"]}
+    assert kinds == {(0, 1): "wrong_id", (1, 2): "truth_hidden", (2, 4): "wrong_id"}
+    other = {(w["corner_index"], w["claimed_id"]): w["visible_other_id"] for w in r["_wrong_labels"]}
+    assert other == {(0, 1): 0, (1, 2): None, (2, 4): 3}
 
 
 def test_new_truth_fields_are_accepted(clean_capture, tmp_path):

@@ -71,11 +71,10 @@ def run(
                     str(cap / "run"), [], list(suitcap.plugin_dirs()), False, True, True,
                 )  # fmt: skip
             r = ev.evaluate(cap / "capture", cap / "run", c3d=None)
-            lab = dict(r["labels"], wrong_list=r["labels"]["wrong_list"][:200])
-            rec = {"labels": lab, "points3d": r["points3d"], "seed": seed}
-            for stage in ("multiview", "temporal"):
-                st = r.get(f"labels_{stage}")
-                rec[f"labels_{stage}"] = None if st is None else dict(st, wrong_list=st["wrong_list"][:200])
+            rec = {"points3d": r["points3d"], "seed": seed}
+            for key in ("labels", "labels_multiview", "labels_temporal"):
+                st = r.get(key)
+                rec[key] = None if st is None else dict(st, wrong_list=st["wrong_list"][:200], wrong_ids=_wrong_ids(st))
             rec["points3d_temporal"] = r.get("points3d_temporal")
             atomic_write_bytes(res, json.dumps(rec).encode())
         r = json.loads(res.read_text())
@@ -102,6 +101,7 @@ def run(
         if r.get("points3d_temporal") is not None:
             row["temporal"]["points"] = r["points3d_temporal"]["points"]
             row["temporal"]["points_wrong"] = r["points3d_temporal"]["wrong"]
+        row["wrong_id_origins"] = wrong_id_origins(r)
         rows.append(row)
         if progress:
             el = time.time() - t0
@@ -140,6 +140,30 @@ def run(
     return summary
 
 
+def _wrong_ids(stage: dict) -> list:
+    """The wrong-id entries of a stage's ``wrong_list`` (all of them; ``suitcap eval``'s ``kind``)."""
+    return [w for w in stage["wrong_list"] if w.get("kind") == "wrong_id"]
+
+
+def wrong_id_origins(rec: dict) -> list:
+    """The wrong ids of a capture's last stage (temporal, else the multi-view check, else the images'), each with
+    ``from``: the stage that first gave that label (``image``, ``multiview`` or ``temporal``)."""
+    stages = [s for s in ("labels", "labels_multiview", "labels_temporal") if rec.get(s) is not None]
+
+    def ids(stage):
+        st = rec[stage]
+        return st["wrong_ids"] if "wrong_ids" in st else _wrong_ids(st)
+
+    key = lambda w: (w["camera"], w["frame"], w["corner_index"], w["claimed_id"])  # noqa: E731
+    seen = [{key(w) for w in ids(s)} for s in stages]
+    names = {"labels": "image", "labels_multiview": "multiview", "labels_temporal": "temporal"}
+    out = []
+    for w in ids(stages[-1]):
+        first = next(k for k, s in enumerate(seen) if key(w) in s)
+        out.append(dict(w, **{"from": names[stages[first]]}))
+    return out
+
+
 def _stage_progress(row: dict, stage: str, title: str) -> str:
     m = row.get(stage)
     if m is None:
@@ -160,6 +184,9 @@ def main(argv=None) -> int:
     ap.add_argument("--render-only", action="store_true", help="only render the captures (for a later run)")
     ap.add_argument(
         "--rescore", action="store_true", help="score the runs already in OUT again (a scorer change); runs nothing"
+    )
+    ap.add_argument(
+        "--list-wrong", action="store_true", help="list the last stage's wrong ids and the stage that gave each"
     )
     a = ap.parse_args(argv)
     s = run(a.out, a.captures, a.frames, a.config, a.seed, render_only=a.render_only, rescore=a.rescore)
@@ -183,6 +210,20 @@ def main(argv=None) -> int:
                 f"{m['labeled_ids'] / max(t['visible'], 1):.4f}"
                 + (f"; 3D points {m['points']}, wrong {m['points_wrong']}" if "points" in m else "")
             )
+    if a.list_wrong:
+        for row in s["captures"]:
+            for w in row["wrong_id_origins"]:
+                print(
+                    f"wrong id: seed {row['seed']} {w['camera']}/{w['frame']:06d} detection {w['corner_index']} "
+                    f"claims {w['claimed_id']}, nearest truth {w['nearest_id']} ({w['nearest_state']}) at "
+                    f"{'-' if w['nearest_px'] is None else format(w['nearest_px'], '.2f')} px"
+                    + (
+                        ""
+                        if w.get("visible_other_id") is None
+                        else f", on visible corner {w['visible_other_id']} ({w['visible_other_px']:.2f} px)"
+                    )
+                    + f"; from the {w['from']} stage"
+                )
     return 0
 
 
