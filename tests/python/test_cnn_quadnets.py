@@ -128,7 +128,7 @@ def test_training_lowers_the_loss(net, quad_samples, tmp_path):
 def test_recognet_ensemble_is_the_geometric_mean_of_its_members(quad_samples, tmp_path):
     quads, _, _ = quad_samples
     members = []
-    for seed in (0, 1):
+    for seed in (0, 1, 2):
         d = tmp_path / f"m{seed}"
         train_quadnets.train(
             "recognet", quads, d, tmp_path / f"w{seed}", steps=3, seed=seed, batch=8, lr=3e-3, threads=2,
@@ -136,9 +136,9 @@ def test_recognet_ensemble_is_the_geometric_mean_of_its_members(quad_samples, tm
         )  # fmt: skip
         members.append(d / "recognet.pt")
     out = tmp_path / "ens"
-    info = train_quadnets.ensemble(members, quads, out)
+    info = train_quadnets.ensemble(members[:2], quads, out)
     m = quadnets.load(out / "recognet.pt", quadnets.RECOGNET_FORMAT, info["sha256"])
-    a, b = (quadnets.load(p, quadnets.RECOGNET_FORMAT) for p in members)
+    a, b = (quadnets.load(p, quadnets.RECOGNET_FORMAT) for p in members[:2])
     x = torch.rand(6, 1, 104, 104)
     with torch.no_grad():
         got = torch.softmax(m(x), 2)
@@ -149,15 +149,25 @@ def test_recognet_ensemble_is_the_geometric_mean_of_its_members(quad_samples, tm
     assert info["parameters"] == 2 * info["members"][0]["parameters"]
     card = train_quadnets.model_card(out)
     assert "an ensemble of 2 RecogNets" in card and "### member 2" in card and info["sha256"] in card
-    # an ensemble cannot be a member, and a member needs its training record
-    with pytest.raises(ValueError, match="ensemble itself"):
-        train_quadnets.ensemble([out / "recognet.pt", members[0]], None, tmp_path / "bad")
+    # An ensemble as a member weighs as many members as it has: the flat ensemble of the three.
+    info3 = train_quadnets.ensemble([out / "recognet.pt", members[2]], quads, tmp_path / "ens3")
+    m3 = quadnets.load(tmp_path / "ens3" / "recognet.pt", quadnets.RECOGNET_FORMAT, info3["sha256"])
+    c = quadnets.load(members[2], quadnets.RECOGNET_FORMAT)
+    with torch.no_grad():
+        got3 = torch.softmax(m3(x), 2)
+        g3 = (torch.softmax(a(x), 2) * torch.softmax(b(x), 2) * torch.softmax(c(x), 2)) ** (1 / 3)
+    torch.testing.assert_close(got3, g3 / g3.sum(2, keepdim=True), atol=1e-5, rtol=1e-4)
+    assert len(info3["members"]) == 3 and [p["weight"] for p in info3["parts"]] == [2, 1]
+    assert "an ensemble of 3 RecogNets" in train_quadnets.model_card(tmp_path / "ens3")
+    # a member needs its training record; weights are positive, one per member
     (tmp_path / "m1" / "recognet.json").unlink()
     with pytest.raises(FileNotFoundError, match="training record"):
         train_quadnets.ensemble(members, None, tmp_path / "bad")
     assert not (tmp_path / "bad").exists()
     with pytest.raises(ValueError, match="at least two"):
         quadnets.RecogEnsemble([a])
+    with pytest.raises(ValueError, match="one positive weight"):
+        quadnets.RecogEnsemble([a, b], [1.0, 0.0])
 
 
 def test_distillation_loss_is_zero_only_at_the_teachers_distribution():

@@ -33,6 +33,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -109,25 +110,31 @@ class RecogNet(nn.Module):
 
 
 class RecogEnsemble(nn.Module):
-    """Several RecogNets as one: the mean of their log-probabilities, per head. The output is a log of the
-    normalised geometric mean of the members' softmax, so the plugin's softmax of it is that mean. The
-    signature is RecogNet's; the cost is the members' together."""
+    """Several RecogNets as one: the (weighted) mean of their log-probabilities, per head. The output is a log
+    of the normalised (weighted) geometric mean of the members' softmax, so the plugin's softmax of it is that
+    mean. A member may be an ensemble itself: with its number of members as its weight, the result is the flat
+    ensemble of all of them (the per-head normalisation of its output cancels in the softmax). The signature is
+    RecogNet's; the cost is the members' together."""
 
-    def __init__(self, members):
+    def __init__(self, members, weights=None):
         super().__init__()
         if len(members) < 2:
             raise ValueError(f"an ensemble needs at least two members, got {len(members)}")
+        w = [1.0] * len(members) if weights is None else [float(v) for v in weights]
+        if len(w) != len(members) or not all(v > 0 and math.isfinite(v) for v in w):
+            raise ValueError(f"ensemble weights {weights!r}: one positive weight per member")
         self.members = nn.ModuleList(members)
         self.n_members = len(members)
+        self.weights = [v / sum(w) for v in w]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = torch.zeros(0)
         first = True
-        for m in self.members:
-            lp = torch.log_softmax(m(x), dim=2)
+        for k, m in enumerate(self.members):
+            lp = torch.log_softmax(m(x), dim=2) * self.weights[k]
             out = lp if first else out + lp
             first = False
-        return out / self.n_members
+        return out
 
 
 # ----------------------------------------------------------------------------- export / load

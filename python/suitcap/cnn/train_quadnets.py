@@ -446,16 +446,24 @@ def train(
 def ensemble(members: list[Path], quads: Path | None, out: Path) -> dict:
     """OUT/recognet.pt: the RecogNets ``members`` (TorchScript files, each with its training record
     ``<file>.json`` beside it) as one :class:`quadnets.RecogEnsemble`, and OUT/recognet.json with the
-    members' records and the ensemble's metrics on the val / test squares of ``quads``. The members are read
-    before anything is written, so OUT may hold one of them."""
-    infos, models = [], []
+    members' records and the ensemble's metrics on the val / test squares of ``quads``. A member may be an
+    ensemble (a shipped one, whose members' files are gone): it weighs as many members as it has, so the result
+    is the flat ensemble of all of them, and its members' records are listed. The members are read before
+    anything is written, so OUT may hold one of them."""
+    infos, models, weights, parts = [], [], [], []
     for m in members:
         model, info = _load_recorded(Path(m))
-        if info.get("ensemble"):
-            raise ValueError(f"{m}: is an ensemble itself; give its members")
         models.append(model)
-        infos.append(info)
-    model = qn.RecogEnsemble(models).eval()
+        if info.get("ensemble"):
+            if not info.get("members"):
+                raise ValueError(f"{Path(m).with_suffix('.json')}: an ensemble record without its members")
+            infos.extend(info["members"])
+            weights.append(len(info["members"]))
+        else:
+            infos.append(info)
+            weights.append(1)
+        parts.append({"file": str(m), "sha256": info.get("sha256"), "weight": weights[-1]})
+    model = qn.RecogEnsemble(models, weights).eval()
     metrics = {}
     if quads is not None:
         for split in ("val", "test"):
@@ -468,6 +476,7 @@ def ensemble(members: list[Path], quads: Path | None, out: Path) -> dict:
         "net": "recognet",
         "ensemble": True,
         "members": infos,
+        "parts": parts,
         "parameters": int(sum(i["parameters"] for i in infos)),
         "quads": str(quads) if quads is not None else None,
         "metrics": metrics,
