@@ -612,7 +612,9 @@ def main(argv=None) -> int:
         help="the network to train; ensemble: OUT/recognet.pt from the RecogNets --members; "
         "card: write OUT/MODEL_CARD.md",
     )
-    ap.add_argument("--members", type=Path, nargs="+", help="ensemble: RecogNet files, each with its .json beside it")
+    ap.add_argument(
+        "--members", type=Path, nargs="+", help="ensemble: RecogNet (or ensemble) files, each with its .json beside it"
+    )
     ap.add_argument("--quads", type=Path, help="folder with quads-train/val/test.npz (quaddata)")
     ap.add_argument("--synthetic", type=Path, help="synthetic squares npz (RecogNet)")
     ap.add_argument("--out", required=True, type=Path)
