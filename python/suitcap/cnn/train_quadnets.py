@@ -582,8 +582,14 @@ def model_card(out: Path) -> str:
                 f"- SHA-256 `{i['sha256']}`, an ensemble of {len(i['members'])} RecogNets "
                 f"({i['parameters']} parameters together): the mean of the members' log-probabilities per head",
                 f"- command: `{i['command']}`",
-                "",
             ]
+            if any(p.get("weight", 1) != 1 for p in i.get("parts", [])):
+                lines += [
+                    "- built from "
+                    + " and ".join(f"`{p['sha256']}` (weight {p['weight']})" for p in i["parts"])
+                    + ": an ensemble weighs as many members as it has, so this is the flat mean over all members",
+                ]
+            lines += [""]
             for k, m in enumerate(i["members"]):
                 lines += [f"### member {k + 1}", ""] + _training_lines(m)
         else:
