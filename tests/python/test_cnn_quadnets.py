@@ -158,7 +158,8 @@ def test_recognet_ensemble_is_the_geometric_mean_of_its_members(quad_samples, tm
         g3 = (torch.softmax(a(x), 2) * torch.softmax(b(x), 2) * torch.softmax(c(x), 2)) ** (1 / 3)
     torch.testing.assert_close(got3, g3 / g3.sum(2, keepdim=True), atol=1e-5, rtol=1e-4)
     assert len(info3["members"]) == 3 and [p["weight"] for p in info3["parts"]] == [2, 1]
-    assert "an ensemble of 3 RecogNets" in train_quadnets.model_card(tmp_path / "ens3")
+    card3 = train_quadnets.model_card(tmp_path / "ens3")
+    assert "an ensemble of 3 RecogNets" in card3 and f"`{info['sha256']}` (weight 2)" in card3
     # a member needs its training record; weights are positive, one per member
     (tmp_path / "m1" / "recognet.json").unlink()
     with pytest.raises(FileNotFoundError, match="training record"):
