@@ -552,8 +552,8 @@ void DropAsymmetricLabels(const cv::Mat& grey, const std::vector<Corner>& corner
 
 namespace {
 
-// The 15-tap kernels of cv::GaussianBlur (sigma 1.5: 13 taps) followed by the 3-tap Sobel kernels, as
-// correlations: smooth ([1 2 1]), first ([-1 0 1]) and second ([1 -2 1]) derivative.
+// The 15-tap kernels of cv::GaussianBlur on a float image (sigma 1.5: 13 taps) followed by the 3-tap Sobel
+// kernels, as correlations: smooth ([1 2 1]), first ([-1 0 1]) and second ([1 -2 1]) derivative.
 struct AxisKernels {
   static constexpr int kR = 7;
   std::array<double, 2 * kR + 1> smooth{}, d1{}, d2{};
