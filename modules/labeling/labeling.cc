@@ -598,9 +598,15 @@ double CornerAxis(const cv::Mat& grey, double x, double y) {
   return 0.5 * std::atan2(2 * hxy, hxx - hyy);
 }
 
+double LineAngleDeg(double a, double b) {
+  constexpr double kPi = 3.14159265358979323846;
+  double d = std::fmod(std::abs(a - b), kPi);  // lines: modulo a half turn
+  if (d > kPi / 2) d = kPi - d;
+  return d * 180.0 / kPi;
+}
+
 double QuadCornerAxisDeviation(const cv::Mat& grey, const std::vector<Corner>& corners,
                                const std::array<int, 4>& q, int t) {
-  constexpr double kPi = 3.14159265358979323846;
   const Corner& c = corners[q[t]];
   const Corner& next = corners[q[(t + 1) % 4]];
   const Corner& prev = corners[q[(t + 3) % 4]];
@@ -608,10 +614,7 @@ double QuadCornerAxisDeviation(const cv::Mat& grey, const std::vector<Corner>& c
   const double lu = std::hypot(ux, uy), lv = std::hypot(vx, vy);
   const double axis = CornerAxis(grey, c.x, c.y);
   if (!(lu > 0 && lv > 0) || std::isnan(axis)) return 90.0;
-  const double bisector = std::atan2(uy / lu + vy / lv, ux / lu + vx / lv);
-  double d = std::fmod(std::abs(bisector - axis), kPi);  // lines: modulo a half turn
-  if (d > kPi / 2) d = kPi - d;
-  return d * 180.0 / kPi;
+  return LineAngleDeg(std::atan2(uy / lu + vy / lv, ux / lu + vx / lv), axis);
 }
 
 void DropMisalignedLabels(const cv::Mat& grey, const std::vector<Corner>& corners,

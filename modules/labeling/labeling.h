@@ -172,6 +172,9 @@ void DropAsymmetricLabels(const cv::Mat& grey, const std::vector<Corner>& corner
 // a saddle (both eigenvalues of one sign) or the patch is flat.
 double CornerAxis(const cv::Mat& grey, double x, double y);
 
+// The angle (degrees, [0, 90]) between two lines of directions `a` and `b` (radians, either way along them).
+double LineAngleDeg(double a, double b);
+
 // The angle (degrees, [0, 90]) between CornerAxis at the quad's corner `t` (0-3) and the bisector of the
 // quad's two sides there. 90 where CornerAxis is NaN.
 double QuadCornerAxisDeviation(const cv::Mat& grey, const std::vector<Corner>& corners,

@@ -803,8 +803,7 @@ TEST(Labeling, MaxAxisDegDropsLabelsWhoseQuadsAllMissTheImagesAxis) {
   corners.push_back(g(4, 4));
   PaintJunction(&img, corners[2].x, corners[2].y, 40);
   PaintJunction(&img, corners[5].x, corners[5].y, 40);
-  for (int t = 0; t < 4; ++t)
-    EXPECT_LT(QuadCornerAxisDeviation(img, corners, {0, 1, 2, 3}, t) * (t != 2), 3.0);
+  for (int t : {0, 1, 3}) EXPECT_LT(QuadCornerAxisDeviation(img, corners, {0, 1, 2, 3}, t), 3.0) << t;
   EXPECT_NEAR(QuadCornerAxisDeviation(img, corners, {0, 1, 2, 3}, 2), 40, 3);
   EXPECT_NEAR(QuadCornerAxisDeviation(img, corners, {2, 4, 5, 6}, 2), 40, 3);
   EXPECT_LT(QuadCornerAxisDeviation(img, corners, {2, 7, 8, 9}, 0), 3.0);

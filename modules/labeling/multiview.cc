@@ -9,6 +9,7 @@
 #include <unordered_map>
 #include <unordered_set>
 
+#include "labeling/labeling.h"
 #include "labeling/multiview_internal.h"
 
 namespace suitcap {
@@ -212,7 +213,6 @@ int DropMisalignedViewLabels(const Rig& rig, const std::vector<std::vector<std::
                              const std::vector<Point3>& points, double max_axis_deg,
                              std::vector<ViewLabels>* views) {
   if (max_axis_deg <= 0) return 0;
-  constexpr double kPi = 3.14159265358979323846;
   std::unordered_map<int, size_t> point_of;
   for (size_t i = 0; i < points.size(); ++i) point_of[points[i].corner_id] = i;
   int dropped = 0;
@@ -232,17 +232,18 @@ int DropMisalignedViewLabels(const Rig& rig, const std::vector<std::vector<std::
     kept.reserve(v.labels.size());
     for (const auto& [d, id] : v.labels) {
       const auto ip = point_of.find(id);
-      if (ip == point_of.end() || id < 0 || id >= static_cast<int>(sides.size()) || d < 0 ||
-          d >= static_cast<int>(v.axes->size())) {
+      const bool known = ip != point_of.end() && id >= 0 && id < static_cast<int>(sides.size()) && d >= 0 &&
+                         d < static_cast<int>(v.axes->size());
+      const std::optional<Eigen::Vector2d> p = known ? project(ip->second) : std::nullopt;
+      if (!p) {  // nothing to test against
         kept.emplace_back(d, id);
         continue;
       }
-      const std::optional<Eigen::Vector2d> p = project(ip->second);
       const double axis = (*v.axes)[d];
       bool tested = false, fits = false;
       for (const auto& [a, b] : sides[id]) {
         const auto ia = point_of.find(a), ib = point_of.find(b);
-        if (!p || ia == point_of.end() || ib == point_of.end()) continue;
+        if (ia == point_of.end() || ib == point_of.end()) continue;
         const std::optional<Eigen::Vector2d> pa = project(ia->second), pb = project(ib->second);
         if (!pa || !pb) continue;
         const Eigen::Vector2d u = *pa - *p, w = *pb - *p;
@@ -250,9 +251,7 @@ int DropMisalignedViewLabels(const Rig& rig, const std::vector<std::vector<std::
         tested = true;
         if (std::isnan(axis)) continue;
         const Eigen::Vector2d bis = u.normalized() + w.normalized();
-        double dev = std::fmod(std::abs(std::atan2(bis.y(), bis.x()) - axis), kPi);
-        if (dev > kPi / 2) dev = kPi - dev;
-        if (dev * 180 / kPi <= max_axis_deg) {
+        if (LineAngleDeg(std::atan2(bis.y(), bis.x()), axis) <= max_axis_deg) {
           fits = true;
           break;
         }

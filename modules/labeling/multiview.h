@@ -88,9 +88,9 @@ struct MultiviewOptions {
 struct ViewLabels {
   int camera = -1;
   const std::vector<Corner>* corners = nullptr;
+  std::vector<std::pair<int, int>> labels;
   // CornerAxis of each detection (radians, NaN: none; ImageResult::corner_axes), or null: not known.
   const std::vector<float>* axes = nullptr;
-  std::vector<std::pair<int, int>> labels;
 };
 
 struct MultiviewCounts {

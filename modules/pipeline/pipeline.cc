@@ -706,10 +706,11 @@ RunSummary RunCapture(const Pipeline& pipeline, const Capture& capture, const Ru
 
   // Temporal tasks no frame task completed the inputs of (a frame without images): their inputs are final
   // now.
+  std::unique_ptr<Triangulator> sweep_triangulator;
   for (size_t j = 0; j < temporal_results.size(); ++j) {
     if (temporal_claimed[j]) continue;
-    const std::unique_ptr<Triangulator> triangulator = pipeline.CreateTriangulator();
-    run_temporal(j, *triangulator);
+    if (!sweep_triangulator) sweep_triangulator = pipeline.CreateTriangulator();
+    run_temporal(j, *sweep_triangulator);
   }
   if (tprogress) tprogress->Finish();
   const std::vector<FrameResult>& final_results = temporal.enabled ? temporal_results : frame_results;

@@ -317,15 +317,15 @@ def _score_labels(T: dict, det: np.ndarray, labels, tol) -> dict:
         n_wrong += 1
         # A detection within tol of a visible corner of another id is that corner: the label names the wrong
         # one, even where the claimed corner hides right behind it (an occluding contour).
-        other, other_id, other_px = False, None, None
+        other_id, other_px = None, None
         if 0 <= ci < len(det) and len(vis_ids):
             dv = np.linalg.norm(txy[vis_ids] - det[ci], axis=1)
             dv[vis_ids == cid] = np.inf
             k = int(np.argmin(dv))
             if dv[k] <= tol:
-                other, other_id, other_px = True, int(vis_ids[k]), float(dv[k])
+                other_id, other_px = int(vis_ids[k]), float(dv[k])
         kind = "wrong_id"
-        if not other:
+        if other_id is None:
             if near:
                 kind = "truth_hidden"
             elif 0 <= ci < len(det) and 0 <= cid < nid and np.isfinite(txy[cid]).all():
