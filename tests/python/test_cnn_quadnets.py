@@ -2,6 +2,7 @@
 training falls the loss on tiny data, TorchScript round trip, the Python decision rule, and the
 shipped models on a freshly rendered held-out scene through the C++ pipeline."""
 
+import hashlib
 import json
 import os
 
@@ -233,6 +234,39 @@ def test_recognet_distils_a_teacher_and_records_it(quad_samples, tmp_path):
             resume=False, synthetic=None, teacher=tdir / "recognet.pt",
         )  # fmt: skip
     assert not (tmp_path / "bad").exists() and not (tmp_path / "wb").exists()
+
+
+def test_recognet_fine_tunes_from_a_checkpoint_and_records_it(quad_samples, tmp_path):
+    """--init starts from an earlier run's checkpoint: the fine-tuning's first loss is near the earlier run's
+    last, well below a fresh network's under the same settings; the record and the model card name the
+    checkpoint; files that are no RecogNet checkpoint are refused before anything is written."""
+    quads, _, _ = quad_samples
+    kw = dict(seed=3, batch=16, lr=3e-3, threads=2, resume=False, synthetic=None, augment=False)
+    first = train_quadnets.train("recognet", quads, tmp_path / "a", tmp_path / "wa", steps=80, **kw)
+    ckpt = tmp_path / "wa" / "recognet-last.pt"
+    tuned = train_quadnets.train(
+        "recognet", quads, tmp_path / "b", tmp_path / "wb", steps=20, **(kw | {"lr": 1e-4}), init=ckpt
+    )
+    fresh = train_quadnets.train("recognet", quads, tmp_path / "c", tmp_path / "wc", steps=20, **(kw | {"lr": 1e-4}))
+    fell = first["loss_first"] - first["loss_last"]
+    assert fell > 0.3, first
+    assert tuned["loss_first"] < fresh["loss_first"] - 0.5 * fell, (first, tuned, fresh)
+    assert tuned["init"]["file"] == str(ckpt) and tuned["init"]["steps"] == 80
+    assert tuned["init"]["sha256"] == hashlib.sha256(ckpt.read_bytes()).hexdigest()
+    assert "fine-tuned from the checkpoint" in train_quadnets.model_card(tmp_path / "b")
+    bad = tmp_path / "bad"
+    with pytest.raises(ValueError, match="no 'model' state dict"):  # an exported (frozen) network
+        train_quadnets.train("recognet", quads, bad, bad, steps=2, **kw, init=tmp_path / "a" / "recognet.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a training checkpoint"):
+        train_quadnets.train("recognet", quads, bad, bad, steps=2, **kw, init=tmp_path / "junk.pt")
+    with pytest.raises(ValueError, match="fine-tunes a RecogNet"):
+        train_quadnets.train("rejector", quads, bad, bad, steps=2, **kw, init=ckpt)
+    rej = train_quadnets.train("rejector", quads, tmp_path / "r", tmp_path / "wr", steps=2, **kw)
+    assert rej["net"] == "rejector"
+    with pytest.raises(ValueError, match="do not fit a default recognet"):
+        train_quadnets.train("recognet", quads, bad, bad, steps=2, **kw, init=tmp_path / "wr" / "rejector-last.pt")
+    assert not bad.exists()
 
 
 def test_load_refuses_wrong_files(tmp_path):

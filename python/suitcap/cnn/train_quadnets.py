@@ -7,6 +7,7 @@
     python -m suitcap.cnn.train_quadnets recognet --quads QUADS --out models/quadnets [--steps N]
     python -m suitcap.cnn.train_quadnets ensemble --members A/recognet.pt B/recognet.pt --quads QUADS --out DIR
     python -m suitcap.cnn.train_quadnets recognet --teacher DIR/recognet.pt --quads QUADS --out OUT   # distil
+    python -m suitcap.cnn.train_quadnets recognet --init WORK/recognet-last.pt --quads QUADS --out OUT  # fine-tune
 
 Seeded (numpy + torch), ``--threads`` CPU threads (or CUDA when available and ``--device cuda``).
 Checkpoints go to ``--work`` (``--resume`` continues from the last one); the result is
@@ -29,6 +30,8 @@ ensemble reads at one network's cost.
 from __future__ import annotations
 
 import argparse
+import hashlib
+import io
 import json
 import math
 import sys
@@ -185,6 +188,23 @@ def _load_recorded(path: Path):
     return qn.load(path, qn.RECOGNET_FORMAT, info.get("sha256", "")), info
 
 
+def load_init(path: Path, net: str):
+    """The weights of a training checkpoint (``--init``: fine-tuning starts from them with a new optimizer and
+    schedule): ``<net>-last.pt`` of an earlier run's ``--work`` folder. The exported files cannot serve: they
+    are frozen, with batch norm folded into the convolutions. Returns (state dict, a record of it)."""
+    path = Path(path)
+    if net != "recognet":
+        raise ValueError(f"--init fine-tunes a RecogNet, not a {net}")
+    data = path.read_bytes()
+    try:
+        ck = torch.load(io.BytesIO(data), map_location="cpu", weights_only=False)
+    except Exception as e:  # noqa: BLE001 - torch raises many kinds for a file that is no checkpoint
+        raise ValueError(f"--init {path}: not a training checkpoint ({type(e).__name__}: {e})") from None
+    if not isinstance(ck, dict) or not isinstance(ck.get("model"), dict):
+        raise ValueError(f"--init {path}: no 'model' state dict (give the <net>-last.pt of a --work folder)")
+    return ck["model"], {"file": str(path), "sha256": hashlib.sha256(data).hexdigest(), "steps": ck.get("step")}
+
+
 def load_teacher(path: Path):
     """A RecogNet or ensemble file with its training record ``<file>.json`` beside it (SHA-256 checked):
     (the model, a summary of the record for the student's)."""
@@ -301,6 +321,7 @@ def train(
     teacher: Path | None = None,
     distill: float = 0.7,
     temperature: float = 2.0,
+    init: Path | None = None,
 ) -> dict:
     if teacher is not None and net != "recognet":
         raise ValueError(f"--teacher distils a RecogNet, not a {net}")
@@ -308,6 +329,7 @@ def train(
         raise ValueError(f"distillation weight {distill} must be in [0, 1] and temperature {temperature} > 0")
     # the teacher is read (and its SHA-256 checked) before any data or training
     teacher_model, teacher_info = load_teacher(teacher) if teacher is not None else (None, None)
+    init_state, init_info = load_init(init, net) if init is not None else (None, None)
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
     rng = np.random.default_rng(seed)
@@ -330,6 +352,11 @@ def train(
             draw_p = np.where(train_idx < n_real, real_fraction / n_real, (1 - real_fraction) / (len(codes) - n_real))
         va_pix, va_codes = upright(va)
         negatives = tr["pixels"][tr["label"] == -1]
+    if init_state is not None:
+        try:
+            model.load_state_dict(init_state)
+        except RuntimeError as e:
+            raise ValueError(f"--init {init}: its weights do not fit a default {net}: {e}") from None
     model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
@@ -410,6 +437,8 @@ def train(
         "data": {"quads": str(quads), "train": tr["meta"], "val": va["meta"]},
         "command": "python -m suitcap.cnn.train_quadnets " + " ".join(sys.argv[1:]),
     }
+    if init_info is not None:
+        info["init"] = init_info
     if net == "rejector":
         info["metrics"] = {"val": rejector_metrics(model, va)} | ({"test": rejector_metrics(model, te)} if te else {})
         if syn_pix is not None:
@@ -539,6 +568,16 @@ def _distillation_lines(i: dict) -> list[str]:
     ]
 
 
+def _init_lines(i: dict) -> list[str]:
+    t = i.get("init")
+    if not t:
+        return []
+    return [
+        f"- fine-tuned from the checkpoint `{t['file']}` after {t.get('steps')} steps (SHA-256 `{t['sha256']}`): "
+        "its weights, a new optimizer and schedule (`--init`)"
+    ]
+
+
 def _training_lines(i: dict) -> list[str]:
     """The model card's lines on how one network was trained (from its training record)."""
     d = i["data"]
@@ -553,6 +592,7 @@ def _training_lines(i: dict) -> list[str]:
         + f" (counts {d['train']['counts']})"
         + _synthetic_text(d),
         *_distillation_lines(i),
+        *_init_lines(i),
         "- validation: " + _capture_names(d["val"]["captures"]),
         "- held out from training: the test actors, the motion `yoga` and the glyph styles `heldout` "
         "(urw-gothic-demi, rufscript)",
@@ -637,6 +677,12 @@ def main(argv=None) -> int:
         type=Path,
         help="RecogNet: distil this RecogNet or ensemble (its .json beside it) into the network trained",
     )
+    ap.add_argument(
+        "--init",
+        type=Path,
+        help="RecogNet: start from the weights of this training checkpoint (an earlier --work folder's "
+        "recognet-last.pt): fine-tuning, with a new optimizer and schedule",
+    )
     ap.add_argument("--distill", type=float, default=0.7, help="with --teacher: weight of the teacher's soft targets")
     ap.add_argument("--temperature", type=float, default=2.0, help="with --teacher: softmax temperature")
     ap.add_argument(
@@ -666,6 +712,7 @@ def main(argv=None) -> int:
         info = train(
             a.net, a.quads, a.out, a.work, a.steps, a.seed, a.batch, a.lr, a.threads, a.resume, a.synthetic, a.device,
             real_fraction=a.real_fraction, teacher=a.teacher, distill=a.distill, temperature=a.temperature,
+            init=a.init,
         )  # fmt: skip
     except (OSError, ValueError) as e:
         print(f"train_quadnets {a.net}: {e}", file=sys.stderr)
