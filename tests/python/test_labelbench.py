@@ -1,4 +1,6 @@
-"""labelbench's list of wrong ids: each is traced to the stage that first gave it."""
+"""labelbench: its list of wrong ids, each traced to the stage that first gave it; where the unlabeled corners are."""
+
+import json
 
 from suitcap.cnn import labelbench
 
@@ -22,3 +24,50 @@ def test_wrong_ids_are_traced_to_the_stage_that_gave_them():
     rec["labels_temporal"] = None
     got = [(w["claimed_id"], w["from"]) for w in labelbench.wrong_id_origins(rec)]
     assert got == [(10, "image"), (13, "multiview")]
+
+
+def _truth(cam, corners, squares):
+    return {
+        "camera": cam,
+        "frame": 0,
+        "width": 100,
+        "height": 100,
+        "corners": [{"id": i, "xy": xy, "state": st} for i, (xy, st) in enumerate(corners)],
+        "squares": [{"code": c, "corners": ids, "fully_visible": True, "state": "visible"} for c, ids in squares],
+        "ignore_xy": [],
+    }
+
+
+def test_unlabeled_puts_every_visible_corner_in_one_bucket(tmp_path):
+    """Two cameras, one frame, two code squares: AB (ids 0-3) labeled in c0 with points, CD (ids 4-7) read unsure
+    in c0 only; c1 misses id 7, labels id 4's detection as id 0 wrongly, and sees id 8 (no whole square)."""
+    xy = [[10, 10], [30, 10], [30, 30], [10, 30], [50, 10], [70, 10], [70, 30], [50, 30], [90, 90]]
+    corners = [(p, "visible") for p in xy]
+    squares = [("AB", [0, 1, 2, 3]), ("CD", [4, 5, 6, 7])]
+    cap, run = tmp_path / "capture", tmp_path / "run"
+    (cap / "truth" / "images").mkdir(parents=True)
+    (cap / "capture.json").write_text(json.dumps({"cameras": ["c0", "c1"], "frames": [0]}))
+    dets = {"c0": xy[:8], "c1": xy[:7] + [xy[8]]}  # c1: no detection of id 7
+    unsure = {"c0": [{"code": "CD", "corners": [4, 5, 6, 7], "confidence": 0.6}], "c1": []}
+    for cam in ("c0", "c1"):
+        sq = squares if cam == "c0" else squares[:1]  # c1 sees CD in part only
+        (cap / "truth" / "images" / cam).mkdir()
+        (cap / "truth" / "images" / cam / "000000.json").write_text(json.dumps(_truth(cam, corners, sq)))
+        (run / "images" / cam).mkdir(parents=True)
+        img = {"corners": [[x + 0.3, y, 1.0] for x, y in dets[cam]], "labels": [], "quads": [],
+               "unsure_quads": unsure[cam]}  # fmt: skip
+        (run / "images" / cam / "000000.json").write_text(json.dumps(img))
+    (run / "temporal").mkdir()
+    labels = {"c0": [[0, 0], [1, 1], [2, 2], [3, 3]], "c1": [[4, 0]]}
+    points = [{"id": i, "xyz_mm": [0, 0, 0]} for i in range(4)]
+    (run / "temporal" / "000000.json").write_text(json.dumps({"labels": labels, "points": points}))
+    c = labelbench.unlabeled(cap, run)
+    assert c["visible"] == 18
+    assert c["labeled"] == 4  # c0's AB
+    assert c["not_detected"] == 2  # id 7 in c1, id 8 in c0
+    assert c["labeled_as_another"] == 1  # id 4 in c1
+    assert c["point"] == 4  # AB in c1
+    assert c["whole_square"] == 4 + 2  # CD in c0, ids 5 and 6 in c1: c0's unsure read of CD is right
+    assert c["unsure_right"] == 6 and c["no_valid_quad"] == 0
+    assert c["no_whole_square"] == 1  # id 8 in c1
+    assert sum(c[k] for k in labelbench.UNLABELED) == c["visible"]

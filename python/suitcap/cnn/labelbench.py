@@ -14,7 +14,9 @@ corners, wrong labels, the labeled fraction of visible corners, and the 3D point
 ``temporal.enabled`` after the temporal propagation (``temporal/<f>.json``, with its 3D points).
 Wrong labels are split as ``suitcap eval`` splits them: wrong ids (the claimed corner is not there),
 right ids where the truth calls the corner hidden, and mislocated ones (the claimed corner 1.5-3 px
-from the detection). Writes DIR/labelbench.json.
+from the detection). Writes DIR/labelbench.json. ``--list-wrong`` lists the last stage's wrong ids and the
+stage that gave each; ``--unlabeled`` counts where the visible corners the last stage left unlabeled are
+(not detected, a point but not this camera, one camera only, a whole square no camera labeled and why, ...).
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import json
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 MOTIONS = ("yoga", "calisthenics", "walk", "gymnastics", "roll")
 # the label counts summed per stage (after the multi-view check, after the temporal propagation)
@@ -164,6 +168,148 @@ def wrong_id_origins(rec: dict) -> list:
     return out
 
 
+# Where a visible corner of a camera is, after the last stage: the first of these that applies (UNLABELED_TITLES).
+UNLABELED = (
+    "labeled",
+    "not_detected",
+    "labeled_as_another",
+    "point",
+    "other_camera",
+    "whole_square",
+    "no_whole_square",
+)
+# ... and for "whole_square", the best case over the cameras that see one of its code squares whole
+WHOLE_SQUARE = ("unsure_right", "labeled_quad_dropped", "unsure_wrong", "unread", "no_valid_quad", "corner_undetected")
+UNLABELED_TITLES = {
+    "labeled": "labeled with its id",
+    "not_detected": "not detected",
+    "labeled_as_another": "its detection labeled as another id",
+    "point": "its id has a point, this camera not labeled",
+    "other_camera": "labeled in another camera, no point",
+    "whole_square": "a code square of it seen whole in some camera, no camera labeled it",
+    "no_whole_square": "no camera labeled it, none sees a code square of it whole",
+    "unsure_right": "one camera's unsure read, right",
+    "labeled_quad_dropped": "a quad that labeled, its labels dropped",
+    "unsure_wrong": "an unsure read, wrong",
+    "unread": "a valid square, unread",
+    "no_valid_quad": "no valid quad",
+    "corner_undetected": "a corner of the square not detected",
+}
+
+
+def _square_case(square: dict, near: dict, run: dict) -> str:
+    """What one camera made of a code square it sees whole (a WHOLE_SQUARE case): ``near`` maps the visible corner
+    ids to their nearest detections, ``run`` is the parsed image result with its ``unsure`` quads."""
+    ks = [near.get(c) for c in square["corners"]]
+    if None in ks:
+        return "corner_undetected"
+    ds = set(ks)
+    if any(idx is not None and set(idx) == ds for _, idx in run["quads"]):
+        return "labeled_quad_dropped"
+    for q in run["unsure"]:
+        if set(q.get("corners", [])) == ds:
+            if not q.get("code"):
+                return "unread"
+            return "unsure_right" if q["code"] == square["code"] else "unsure_wrong"
+    return "no_valid_quad"
+
+
+def unlabeled(capture: Path, run: Path, tol: float | None = None) -> dict:
+    """Every camera-visible corner of a capture's run, counted once in the first UNLABELED bucket that applies to it
+    after the run's last stage (``temporal/`` if there, else the frames' labels of the multi-view check, else the
+    images' own; points from the same), and the "whole_square" ones again by WHOLE_SQUARE. A label counts as the
+    scorer counts it: its detection within ``tol`` (the scorer's 1.5 px) of the corner."""
+    from suitcap import eval as ev
+
+    tol = ev.MATCH_PX if tol is None else tol
+    cap = json.loads((capture / "capture.json").read_text())
+    counts = dict.fromkeys(UNLABELED, 0) | dict.fromkeys(WHOLE_SQUARE, 0)
+    rank = {k: i for i, k in enumerate(WHOLE_SQUARE)}
+    for f in cap["frames"]:
+        stage, pts = None, set()
+        for folder in ("temporal", "frames"):
+            p = run / folder / f"{f:06d}.json"
+            if p.is_file():
+                j = json.loads(p.read_text())
+                if "labels" in j:
+                    stage, pts = j["labels"], {int(q["id"]) for q in j.get("points", [])}
+                    break
+        T, det, labs, near = {}, {}, {}, {}
+        for cam in cap["cameras"]:
+            tp = capture / "truth" / "images" / cam / f"{f:06d}.json"
+            rp = run / "images" / cam / f"{f:06d}.json"
+            T[cam] = ev.parse_truth_image(json.loads(tp.read_text()), str(tp))
+            rj = json.loads(rp.read_text())
+            R = ev.parse_run_image(rj, str(rp))
+            R["unsure"] = rj.get("unsure_quads", [])
+            det[cam] = R
+            labs[cam] = [(int(a), int(b)) for a, b in (stage.get(cam, []) if stage is not None else R["labels"])]
+            # the nearest detection within tol of each visible corner
+            txy, st = T[cam]["txy"], T[cam]["state"]
+            m = {}
+            if len(R["det"]):
+                for cid in np.nonzero(st == "visible")[0]:
+                    d = np.linalg.norm(R["det"] - txy[cid], axis=1)
+                    if d.min() <= tol:
+                        m[int(cid)] = int(np.argmin(d))
+            near[cam] = m
+        right = {}
+        for cam in cap["cameras"]:
+            txy, st, d = T[cam]["txy"], T[cam]["state"], det[cam]["det"]
+            right[cam] = {
+                b for a, b in labs[cam]
+                if 0 <= a < len(d) and 0 <= b < len(txy) and st[b] == "visible" and np.linalg.norm(d[a] - txy[b]) <= tol
+            }  # fmt: skip
+        n_right = {}
+        for cam in cap["cameras"]:
+            for b in right[cam]:
+                n_right[b] = n_right.get(b, 0) + 1
+        best_square = {}  # corner id -> best WHOLE_SQUARE case over the cameras
+
+        for cam in cap["cameras"]:
+            for s in T[cam]["squares"]:
+                if not s["positive"]:
+                    continue
+                case = _square_case(s, near[cam], det[cam])
+                for c in s["corners"]:
+                    if c not in best_square or rank[case] < rank[best_square[c]]:
+                        best_square[c] = case
+        for cam in cap["cameras"]:
+            labeled_det = {a for a, _ in labs[cam]}
+            for cid in np.nonzero(T[cam]["state"] == "visible")[0]:
+                cid = int(cid)
+                if cid in right[cam]:
+                    b = "labeled"
+                elif cid not in near[cam]:
+                    b = "not_detected"
+                elif near[cam][cid] in labeled_det:
+                    b = "labeled_as_another"
+                elif cid in pts:
+                    b = "point"
+                elif n_right.get(cid, 0) > 0:
+                    b = "other_camera"
+                elif cid in best_square:
+                    b = "whole_square"
+                    counts[best_square[cid]] += 1
+                else:
+                    b = "no_whole_square"
+                counts[b] += 1
+    counts["visible"] = sum(counts[k] for k in UNLABELED)
+    return counts
+
+
+def format_unlabeled(c: dict) -> str:
+    """The buckets of :func:`unlabeled` as a table: corners and share of the visible corners."""
+    n = max(c["visible"], 1)
+    lines = [f"{c['visible']} camera-visible corners, after the last stage:"]
+    for k in UNLABELED:
+        lines.append(f"  {UNLABELED_TITLES[k]:70s} {c[k]:8d} {100 * c[k] / n:6.2f} %")
+        if k == "whole_square":
+            for w in WHOLE_SQUARE:
+                lines.append(f"    {UNLABELED_TITLES[w]:68s} {c[w]:8d} {100 * c[w] / n:6.2f} %")
+    return "\n".join(lines)
+
+
 def _stage_progress(row: dict, stage: str, title: str) -> str:
     m = row.get(stage)
     if m is None:
@@ -187,6 +333,11 @@ def main(argv=None) -> int:
     )
     ap.add_argument(
         "--list-wrong", action="store_true", help="list the last stage's wrong ids and the stage that gave each"
+    )
+    ap.add_argument(
+        "--unlabeled",
+        action="store_true",
+        help="count where the visible corners the last stage did not label are (not detected, no point, ...)",
     )
     a = ap.parse_args(argv)
     s = run(a.out, a.captures, a.frames, a.config, a.seed, render_only=a.render_only, rescore=a.rescore)
@@ -224,6 +375,14 @@ def main(argv=None) -> int:
                     )
                     + f"; from the {w['from']} stage"
                 )
+    if a.unlabeled:
+        tot = None
+        for row in s["captures"]:
+            cap = a.out / f"cap-{row['seed']}"
+            c = unlabeled(cap / "capture", cap / "run")
+            tot = c if tot is None else {k: tot[k] + v for k, v in c.items()}
+        if tot is not None:
+            print(format_unlabeled(tot))
     return 0
 
 
