@@ -25,6 +25,7 @@ import argparse
 import json
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -234,7 +235,7 @@ def unlabeled(capture: Path, run: Path, tol: float | None = None) -> dict:
                 if "labels" in j:
                     stage, pts = j["labels"], {int(q["id"]) for q in j.get("points", [])}
                     break
-        T, det, labs, near = {}, {}, {}, {}
+        T, det, labs, near, right, n_right = {}, {}, {}, {}, {}, Counter()
         for cam in cap["cameras"]:
             tp = capture / "truth" / "images" / cam / f"{f:06d}.json"
             rp = run / "images" / cam / f"{f:06d}.json"
@@ -253,19 +254,13 @@ def unlabeled(capture: Path, run: Path, tol: float | None = None) -> dict:
                     if d.min() <= tol:
                         m[int(cid)] = int(np.argmin(d))
             near[cam] = m
-        right = {}
-        for cam in cap["cameras"]:
-            txy, st, d = T[cam]["txy"], T[cam]["state"], det[cam]["det"]
+            d = R["det"]
             right[cam] = {
                 b for a, b in labs[cam]
                 if 0 <= a < len(d) and 0 <= b < len(txy) and st[b] == "visible" and np.linalg.norm(d[a] - txy[b]) <= tol
             }  # fmt: skip
-        n_right = {}
-        for cam in cap["cameras"]:
-            for b in right[cam]:
-                n_right[b] = n_right.get(b, 0) + 1
+            n_right.update(right[cam])
         best_square = {}  # corner id -> best WHOLE_SQUARE case over the cameras
-
         for cam in cap["cameras"]:
             for s in T[cam]["squares"]:
                 if not s["positive"]:
@@ -286,7 +281,7 @@ def unlabeled(capture: Path, run: Path, tol: float | None = None) -> dict:
                     b = "labeled_as_another"
                 elif cid in pts:
                     b = "point"
-                elif n_right.get(cid, 0) > 0:
+                elif n_right[cid] > 0:
                     b = "other_camera"
                 elif cid in best_square:
                     b = "whole_square"
