@@ -25,7 +25,7 @@ quad_classifier:
   plugin: cnn
   # rejector_model / recognet_model: "" are the shipped models/quadnets/*.pt (lib/suitcap/models/).
   rejector_sha256: 58448b5d88751f1b27a509d867bb695914b790b0f133f7a3933548b4f032ac67  # models/quadnets/rejector.json
-  recognet_sha256: ff485d2d61c50f30e40e06ab70433cd093a9a3457f5c63cd91b75b9755fc2bf3  # models/quadnets/recognet.json
+  recognet_sha256: 69a82e1d6f555c25ccac4e989f3bc11e50c5b9adbaa6415a33b455600f07ed97  # models/quadnets/recognet.json
   min_upright: 0.5
   max_other: 0.5
   half_turn: true
@@ -37,11 +37,13 @@ quad_classifier:
   batch: 64  # smaller network calls stay in cache (docs/cnn.md)
   threads: 1
 labeling:
-  # A read labels when another read agrees with it at a shared corner, or when it is >= 0.95 sure, or
+  # A read labels when another read agrees with it at a shared corner, or when it is >= 0.9 sure, or
   # when the labels around it confirm it; unread squares are labeled from their labeled corners (one is enough when the
-  # rejector's orientation agrees up to a half turn).
+  # rejector's orientation agrees up to a half turn). solo_confidence 0.9 (0.95 before session 25) with session 24's
+  # three RecogNets: labelbench after the temporal stage 0.9243 -> 0.9274, the same 9 wrong ids, no wrong 3D point
+  # (docs/cnn.md "Session 24"; chosen on seeds 6001-6004 and 7001-7004).
   seed_confidence: 0.3
-  solo_confidence: 0.95
+  solo_confidence: 0.9
   infer_unread: true
   min_support: 1
   require_two_quads: false
