@@ -45,6 +45,10 @@ labeling:
   seed_confidence: 0.3
   solo_confidence: 0.9
   infer_unread: true
+  # A read whose code the suit does not have (RecogNet misread a valid square) goes on as an unread square instead of
+  # being dropped (docs/cnn.md "Session 25"; labelbench after the temporal stage 0.9274 -> 0.9296, the same 9 wrong
+  # ids, no wrong 3D point; chosen on seeds 6001-6004 and 7001-7004).
+  infer_unknown_codes: true
   min_support: 1
   require_two_quads: false
   # A quad whose image is far from a parallelogram (|c0 + c2 - c1 - c3| > 0.25 of its mean side; 99.8 % of the

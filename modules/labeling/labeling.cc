@@ -86,7 +86,10 @@ OptionBinder<LabelingOptions> LabelingOptions::Binder() {
            "-1: off)")
       .Add("max_axis_deg", &LabelingOptions::max_axis_deg,
            "drop a label where every labeling quad through its detection turns more than this from the "
-           "image's white diagonal there (degrees; 0: off)");
+           "image's white diagonal there (degrees; 0: off)")
+      .Add("infer_unknown_codes", &LabelingOptions::infer_unknown_codes,
+           "with infer_unread, treat a read whose code the suit does not have as an unread square (false: "
+           "drop it)");
   return b;
 }
 
@@ -260,6 +263,7 @@ LabelingResult LabelCorners(const Suit& suit, const std::vector<std::array<int, 
     }
     if (suit.CodeIndex(r.code) < 0) {
       ++out.counts.unknown_code;
+      if (options.infer_unread && options.infer_unknown_codes) pending.emplace_back(&r, false);
       continue;
     }
     if (r.confidence < options.seed_confidence) {

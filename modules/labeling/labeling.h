@@ -97,6 +97,10 @@ struct LabelingOptions {
   // surface's axis there. A label is dropped when every labeling quad containing its detection is off
   // the image's axis by more than this many degrees. 0 = off.
   double max_axis_deg = 0.0;
+  // With infer_unread, a read whose code the suit does not have is a valid square the classifier misread:
+  // it goes on as an unread square (labeled from its corners, reported unread in `unsure`) instead of being
+  // dropped (the paper drops it).
+  bool infer_unknown_codes = false;
 
   bool Check(std::string* error) const;
   static OptionBinder<LabelingOptions> Binder();

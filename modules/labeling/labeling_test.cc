@@ -294,6 +294,40 @@ TEST(LabelingTopology, UnreadSquaresAreInferredFromTwoLabeledCorners) {
   EXPECT_EQ(LabelCorners(suit, GridCandidates(), reads, o).counts.inferred_squares, 0);
 }
 
+TEST(LabelingTopology, UnknownCodesAreInferredAsUnreadSquaresWhenAsked) {
+  const Suit suit = GridSuit();
+  LabelingOptions o;
+  o.seed_confidence = 0.9;
+  // EF misread as "FE", a code the suit does not have, confidently: dropped by default (the paper), labeled
+  // from the corners AB and CD give with infer_unknown_codes, as the unread square of the test above.
+  const std::vector<QuadResult> reads = {Read(0, GridUpright(0), "AB", 0.95),
+                                         Read(1, GridUpright(1), "CD", 0.95), Read(2, 3, "FE", 0.99)};
+  LabelingResult r = LabelCorners(suit, GridCandidates(), reads, o);
+  EXPECT_EQ(r.counts.unknown_code, 1);
+  EXPECT_EQ(r.counts.inferred_squares, 0);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 2, 3, 4, 5, 6, 7}));
+  EXPECT_TRUE(r.unsure.empty()) << "a dropped read is not reported";
+  o.infer_unknown_codes = true;
+  r = LabelCorners(suit, GridCandidates(), reads, o);
+  EXPECT_EQ(r.counts.unknown_code, 1);
+  EXPECT_EQ(r.counts.inferred_squares, 1);
+  EXPECT_EQ(r.counts.misread_squares, 0);
+  EXPECT_EQ(r.labels, GridTruth({0, 1, 2, 3, 4, 5, 6, 7, 9, 10}));
+  ASSERT_EQ(r.quads.size(), 3u);
+  EXPECT_EQ(r.quads[2].code, "EF");
+  EXPECT_EQ(r.quads[2].source, QuadSource::kInferred);
+  for (int i = 0; i < 4; ++i) EXPECT_EQ(r.quads[2].corners[i], 100 + suit.Label("EF", i));
+  // Alone (no labeled corner names it) it labels nothing and is reported as an unread square, without its
+  // code.
+  r = LabelCorners(suit, GridCandidates(), {reads[2]}, o);
+  EXPECT_TRUE(r.labels.empty());
+  ASSERT_EQ(r.unsure.size(), 1u);
+  EXPECT_EQ(r.unsure[0].code, "");
+  // It needs infer_unread.
+  o.infer_unread = false;
+  EXPECT_EQ(LabelCorners(suit, GridCandidates(), reads, o).counts.inferred_squares, 0);
+}
+
 TEST(LabelingTopology, InferenceChainsAndStopsAtConflicts) {
   const Suit suit = GridSuit();
   LabelingOptions o;
@@ -471,7 +505,7 @@ TEST(LabelingOptions, CheckAndBinder) {
   // The binder exposes the options with their defaults (parsing through it
   // is tested with the config, modules/pipeline/config_test.cc).
   const std::vector<OptionDesc> d = LabelingOptions::Binder().Describe();
-  ASSERT_EQ(d.size(), 12u);
+  ASSERT_EQ(d.size(), 13u);
   EXPECT_EQ(d[0].name, "min_confidence");
   EXPECT_EQ(d[0].type, OptionType::kDouble);
   EXPECT_EQ(d[0].default_value, "0");
@@ -498,6 +532,9 @@ TEST(LabelingOptions, CheckAndBinder) {
   EXPECT_EQ(d[10].default_value, "-1");
   EXPECT_EQ(d[11].name, "max_axis_deg");
   EXPECT_EQ(d[11].default_value, "0");
+  EXPECT_EQ(d[12].name, "infer_unknown_codes");
+  EXPECT_EQ(d[12].type, OptionType::kBool);
+  EXPECT_EQ(d[12].default_value, "false");
   bad = LabelingOptions();
   bad.min_symmetry = 1.5;
   EXPECT_FALSE(bad.Check(&error));
