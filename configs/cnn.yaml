@@ -91,6 +91,12 @@ multiview:
   # labelbench, 0.919 -> 0.934 on new captures (seeds 7001-7004), the same wrong ids, 0.5-1.1 % of the labels added
   # the scorer's wrong (right ids on corners the truth calls hidden; docs/cnn.md "Reading across cameras").
   min_neighbours: 1
+  # The surface through the point and its triangulated grid neighbours must face the camera with cos >= min_cos (0.2
+  # before session 25; the studio's own visibility is the mesh normal's cos >= 0.25, and the plane through the
+  # neighbours tilts from it at silhouettes): labelbench after the temporal stage 0.9296 -> 0.9327, the same 9 wrong
+  # ids, 17 more scorer's wrong in 3,141 more labels, no wrong 3D point (docs/cnn.md "Session 25"; chosen on seeds
+  # 6001-6004 and 7001-7004; 0 gains 0.04-0.08 points more at 1.8 % of the added labels wrong on the new captures).
+  min_cos: 0.1
   overrule: true
   drop_unverified: false
   complete_rounds: 0
