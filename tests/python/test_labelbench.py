@@ -71,3 +71,29 @@ def test_unlabeled_puts_every_visible_corner_in_one_bucket(tmp_path):
     assert c["unsure_right"] == 6 and c["no_valid_quad"] == 0
     assert c["no_whole_square"] == 1  # id 8 in c1
     assert sum(c[k] for k in labelbench.UNLABELED) == c["visible"]
+
+
+def test_a_run_made_with_another_config_is_redone(tmp_path):
+    """Resuming reuses a capture's scored run only when the run was made with the config asked for now."""
+    import os
+
+    import yaml
+
+    root = os.path.join(os.path.dirname(__file__), "..", "..")
+    base = os.path.join(root, "configs", "classic-shitomasi.yaml")
+    other = tmp_path / "other.yaml"
+    cfg = yaml.safe_load(open(base))
+    cfg["labeling"] = dict(cfg.get("labeling") or {}, max_skew=0.3)
+    other.write_text(yaml.safe_dump(cfg))
+    out = tmp_path / "lb"
+    kw = {"captures": 1, "frames": 1, "progress": False}
+    first = labelbench.run(out, config=base, **kw)
+    res, summary = out / "cap-5001" / "eval.json", out / "cap-5001" / "run" / "summary.json"
+    made = json.loads(summary.read_text())["config_hash"]
+    stamp = res.stat().st_mtime_ns
+    again = labelbench.run(out, config=base, **kw)
+    assert res.stat().st_mtime_ns == stamp, "the same config reuses the scored run"
+    assert again["total"] == first["total"]
+    labelbench.run(out, config=other, **kw)
+    assert res.stat().st_mtime_ns != stamp, "another config runs the capture again"
+    assert json.loads(summary.read_text())["config_hash"] not in (None, made)

@@ -7,9 +7,11 @@ Renders ``--captures`` tiny-preset studio captures (640×480 crops of 4000×2160
 ring cameras, ``--frames`` frames each) of new actors (seeds 5001, 5002, ...) in the held-out
 glyph styles, cycling through the motions, runs the whole pipeline (``suitcap-run``'s code, the
 given config) on each and scores it with ``suitcap eval``. Resumable: a capture whose
-``eval.json`` exists is not redone; ``--rescore`` scores the runs in DIR again without running
-anything (after a change of the scorer). Prints per capture and in total: visible corners, labeled 2D
-corners, wrong labels, the labeled fraction of visible corners, and the 3D points; with the config's
+``eval.json`` exists is not redone, unless its run was made with another config (its ``summary.json``
+``config_hash`` is not the given config's): then it is run and scored again. ``--rescore`` scores
+the runs in DIR again without running anything (after a change of the scorer). Prints per capture
+and in total: visible corners, labeled 2D corners, wrong labels, the labeled fraction of visible
+corners, and the 3D points; with the config's
 ``multiview.enabled``, the same for the labels after the multi-view check (the frames' ``labels``), and with
 ``temporal.enabled`` after the temporal propagation (``temporal/<f>.json``, with its 3D points).
 Wrong labels are split as ``suitcap eval`` splits them: wrong ids (the claimed corner is not there),
@@ -35,6 +37,14 @@ MOTIONS = ("yoga", "calisthenics", "walk", "gymnastics", "roll")
 STAGE_KEYS = ("labels", "labeled_ids", "wrong", "wrong_id", "wrong_near_invisible_truth", "wrong_mislocated")
 
 
+def _run_config_hash(run: Path) -> str | None:
+    """The config hash a pipeline run in ``run`` records (its summary.json), None when it has none."""
+    try:
+        return json.loads((run / "summary.json").read_text()).get("config_hash")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def run(
     out: Path,
     captures: int,
@@ -54,6 +64,8 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     t0 = time.time()
+    # the runs already in OUT count only when made with this config
+    want = None if rescore or render_only else core.Pipeline(str(config), [], list(suitcap.plugin_dirs())).config_hash
     for k in range(captures):
         seed = seed0 + k
         cap = out / f"cap-{seed}"
@@ -61,6 +73,13 @@ def run(
         if rescore:
             if not (cap / "run" / "frames").is_dir():
                 raise SystemExit(f"labelbench: --rescore: {cap / 'run'} holds no pipeline run")
+        elif want is not None and res.is_file() and (made := _run_config_hash(cap / "run")) != want:
+            if progress:
+                print(
+                    f"[labelbench] {cap.name}: its run was made with config {made}, not {want}: run again",
+                    file=sys.stderr,
+                )
+            res.unlink()
         if rescore or not res.is_file():
             params = {"keep_cameras": 16, "frames": frames, "motion": MOTIONS[k % len(MOTIONS)], "styles": "heldout"}
             if not (cap / "capture" / "capture.json").is_file():
