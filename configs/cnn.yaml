@@ -86,6 +86,12 @@ multiview:
   # grid neighbour a side away (docs/cnn.md "Reading across cameras"; session 22: labeled fraction after the temporal
   # stage 0.904 -> 0.912 on labelbench, 0.912 -> 0.919 on new captures, seeds 7001-7004; wrong ids unchanged).
   read_across: true
+  # Session 25: a code read in one camera also labels the matching unread square of another (read_unread), and after
+  # the check each image's topology step runs again with the frame's labels as seeds (relabel): labelbench after the
+  # temporal stage 0.9327 -> 0.9358, the same 9 wrong ids, one scorer's wrong fewer, 222 more 3D points, none wrong
+  # (docs/cnn.md "Session 25"; chosen on seeds 6001-6004 and 7001-7004, where each alone gained under 0.1 points).
+  read_unread: true
+  relabel: true
   # An unlabeled detection at a point's projection takes its id when one grid neighbour (of 2 before session 22)
   # projects onto a detection at the same offset: labeled fraction after the temporal stage 0.912 -> 0.925 on
   # labelbench, 0.919 -> 0.934 on new captures (seeds 7001-7004), the same wrong ids, 0.5-1.1 % of the labels added

@@ -512,10 +512,12 @@ def test_reading_across_cameras_labels_more_of_a_heldout_capture(heldout_capture
     results = {}
     for flag in ("false", "true"):
         run = tmp_path / f"run-{flag}"
+        # read_unread (on in configs/cnn.yaml since session 25) needs read_across
+        overrides = [f"multiview.read_across={flag}", "temporal.enabled=false"]
+        overrides += ["multiview.read_unread=false"] if flag == "false" else []
         core.run_capture(
             os.path.join(ROOT, "configs", "cnn.yaml"), str(cap / "rig"), str(cap / "suit.json"), images, str(run),
-            [f"multiview.read_across={flag}", "temporal.enabled=false"], list(suitcap.plugin_dirs()), False, True,
-            True,
+            overrides, list(suitcap.plugin_dirs()), False, True, True,
         )  # fmt: skip
         results[flag] = ev.evaluate(cap, run, c3d=None)
         frames = [json.loads(p.read_text()) for p in sorted((run / "frames").glob("*.json"))]
