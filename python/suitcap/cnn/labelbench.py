@@ -70,17 +70,19 @@ def run(
         seed = seed0 + k
         cap = out / f"cap-{seed}"
         res = cap / "eval.json"
+        redo = rescore or not res.is_file()
         if rescore:
             if not (cap / "run" / "frames").is_dir():
                 raise SystemExit(f"labelbench: --rescore: {cap / 'run'} holds no pipeline run")
-        elif want is not None and res.is_file() and (made := _run_config_hash(cap / "run")) != want:
+        elif not redo and want is not None and (made := _run_config_hash(cap / "run")) != want:
+            # its eval.json is replaced (atomically) once the new run is scored
+            redo = True
             if progress:
                 print(
                     f"[labelbench] {cap.name}: its run was made with config {made}, not {want}: run again",
                     file=sys.stderr,
                 )
-            res.unlink()
-        if rescore or not res.is_file():
+        if redo:
             params = {"keep_cameras": 16, "frames": frames, "motion": MOTIONS[k % len(MOTIONS)], "styles": "heldout"}
             if not (cap / "capture" / "capture.json").is_file():
                 generate(cap / "capture", "tiny", seed, params, force=True, progress=False)
