@@ -21,6 +21,14 @@ corner_detector:
   verify_below: 1.0
 candidate_quads:
   max_edge_px: 60
+  # Wider than the paper's A.2 filters (45-135 degrees, edge ratio 2.5, contrast 15): foreshortened and blurred
+  # code squares had no candidate at all. labelbench after the temporal stage 0.9358 -> 0.9381, the same 9 wrong ids,
+  # 11 more scorer's wrong in 559 more labels, no wrong 3D point; the images' own labels 0.794 -> 0.808 (docs/cnn.md
+  # "Session 26"; chosen on seeds 6001-6004 and 7001-7004 after two wider variants added wrong ids on labelbench).
+  min_angle_deg: 40
+  max_angle_deg: 140
+  max_edge_ratio: 3.0
+  min_contrast: 10
 quad_classifier:
   plugin: cnn
   # rejector_model / recognet_model: "" are the shipped models/quadnets/*.pt (lib/suitcap/models/).
