@@ -71,6 +71,15 @@ def test_unlabeled_puts_every_visible_corner_in_one_bucket(tmp_path):
     assert c["unsure_right"] == 6 and c["no_valid_quad"] == 0
     assert c["no_whole_square"] == 1  # id 8 in c1
     assert sum(c[k] for k in labelbench.UNLABELED) == c["visible"]
+    # by square size: AB and CD have 20 px sides; id 8, and CD's corners in c1 (where it is not in the truth), none
+    by = c["by_size"]
+    assert set(by) == {"20-25", "-"}
+    assert sum(by["20-25"].values()) == 8 + 4 and by["20-25"]["labeled"] == 4 and by["20-25"]["point"] == 4
+    assert sum(by["-"].values()) == 6 and by["-"]["no_whole_square"] == 1
+    two = labelbench.add_unlabeled(labelbench.add_unlabeled(None, c), c)
+    assert two["visible"] == 36 and two["by_size"]["20-25"]["labeled"] == 8 and c["by_size"]["20-25"]["labeled"] == 4
+    table = labelbench.format_unlabeled(two)
+    assert "20-25" in table and "by the longest side" in table
 
 
 def test_a_run_made_with_another_config_is_redone(tmp_path):

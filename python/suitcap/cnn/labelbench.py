@@ -219,6 +219,32 @@ UNLABELED_TITLES = {
 }
 
 
+# Bands of a corner's square size in the image (px): the longest side of the code squares through it, from the truth.
+SIZE_BANDS = (0.0, 16.0, 20.0, 25.0, 30.0, 40.0)
+
+
+def _size_band(side: float) -> str:
+    """The SIZE_BANDS label of a longest side: "20-25", ">= 40", or "-" where no code square of it is projected."""
+    if not side > 0:
+        return "-"
+    k = int(np.searchsorted(SIZE_BANDS, side, side="right")) - 1
+    return f">= {SIZE_BANDS[-1]:g}" if k == len(SIZE_BANDS) - 1 else f"{SIZE_BANDS[k]:g}-{SIZE_BANDS[k + 1]:g}"
+
+
+def _longest_sides(truth: dict) -> dict:
+    """Corner id -> the longest side (px) of the truth's code squares through it whose four corners are projected."""
+    txy = truth["txy"]
+    out = {}
+    for sq in truth["squares"]:
+        c = sq["corners"]
+        if len(c) != 4 or not all(0 <= i < len(txy) and np.isfinite(txy[i]).all() for i in c):
+            continue
+        side = max(float(np.linalg.norm(txy[c[i]] - txy[c[(i + 1) % 4]])) for i in range(4))
+        for i in c:
+            out[i] = max(out.get(i, 0.0), side)
+    return out
+
+
 def _square_case(square: dict, near: dict, run: dict) -> str:
     """What one camera made of a code square it sees whole (a WHOLE_SQUARE case): ``near`` maps the visible corner
     ids to their nearest detections, ``run`` is the parsed image result with its ``unsure`` quads."""
@@ -240,12 +266,14 @@ def unlabeled(capture: Path, run: Path, tol: float | None = None) -> dict:
     """Every camera-visible corner of a capture's run, counted once in the first UNLABELED bucket that applies to it
     after the run's last stage (``temporal/`` if there, else the frames' labels of the multi-view check, else the
     images' own; points from the same), and the "whole_square" ones again by WHOLE_SQUARE. A label counts as the
-    scorer counts it: its detection within ``tol`` (the scorer's 1.5 px) of the corner."""
+    scorer counts it: its detection within ``tol`` (the scorer's 1.5 px) of the corner. ``by_size`` holds the same
+    UNLABELED counts per band of the corner's square size in that camera (:data:`SIZE_BANDS`, :func:`_size_band`)."""
     from suitcap import eval as ev
 
     tol = ev.MATCH_PX if tol is None else tol
     cap = json.loads((capture / "capture.json").read_text())
     counts = dict.fromkeys(UNLABELED, 0) | dict.fromkeys(WHOLE_SQUARE, 0)
+    by_size: dict = {}
     rank = {k: i for i, k in enumerate(WHOLE_SQUARE)}
     for f in cap["frames"]:
         stage, pts = None, set()
@@ -292,6 +320,7 @@ def unlabeled(capture: Path, run: Path, tol: float | None = None) -> dict:
                         best_square[c] = case
         for cam in cap["cameras"]:
             labeled_det = {a for a, _ in labs[cam]}
+            sides = _longest_sides(T[cam])
             for cid in np.nonzero(T[cam]["state"] == "visible")[0]:
                 cid = int(cid)
                 if cid in right[cam]:
@@ -310,8 +339,23 @@ def unlabeled(capture: Path, run: Path, tol: float | None = None) -> dict:
                 else:
                     b = "no_whole_square"
                 counts[b] += 1
+                band = by_size.setdefault(_size_band(sides.get(cid, 0.0)), dict.fromkeys(UNLABELED, 0))
+                band[b] += 1
     counts["visible"] = sum(counts[k] for k in UNLABELED)
+    counts["by_size"] = by_size
     return counts
+
+
+def add_unlabeled(a: dict | None, b: dict) -> dict:
+    """The sum of two :func:`unlabeled` counts (``a`` None: ``b``)."""
+    if a is None:
+        return {k: (v if k != "by_size" else {band: dict(c) for band, c in v.items()}) for k, v in b.items()}
+    out = {k: a[k] + v for k, v in b.items() if k != "by_size"}
+    sizes = {band: dict(c) for band, c in a.get("by_size", {}).items()}
+    for band, c in b.get("by_size", {}).items():
+        sizes[band] = {k: sizes.get(band, {}).get(k, 0) + v for k, v in c.items()}
+    out["by_size"] = sizes
+    return out
 
 
 def format_unlabeled(c: dict) -> str:
@@ -323,6 +367,17 @@ def format_unlabeled(c: dict) -> str:
         if k == "whole_square":
             for w in WHOLE_SQUARE:
                 lines.append(f"    {UNLABELED_TITLES[w]:68s} {c[w]:8d} {100 * c[w] / n:6.2f} %")
+    sizes = c.get("by_size") or {}
+    if sizes:
+        order = [_size_band(lo + 1e-9) for lo in SIZE_BANDS] + ["-"]
+        cols = [k for k in UNLABELED if k != "labeled_as_another"]
+        lines.append("by the longest side of its code squares in that camera (px): share of the visible corners, then")
+        lines.append("each bucket's share of the band's corners")
+        lines.append(f"  {'side':>8s} {'share':>7s} " + " ".join(f"{k[:14]:>14s}" for k in cols))
+        for band in (b for b in order if b in sizes):
+            m = max(sum(sizes[band].values()), 1)
+            row = " ".join(f"{sizes[band][k] / m:14.3f}" for k in cols)
+            lines.append(f"  {band:>8s} {sum(sizes[band].values()) / n:7.3f} {row}")
     return "\n".join(lines)
 
 
@@ -395,8 +450,7 @@ def main(argv=None) -> int:
         tot = None
         for row in s["captures"]:
             cap = a.out / f"cap-{row['seed']}"
-            c = unlabeled(cap / "capture", cap / "run")
-            tot = c if tot is None else {k: tot[k] + v for k, v in c.items()}
+            tot = add_unlabeled(tot, unlabeled(cap / "capture", cap / "run"))
         if tot is not None:
             print(format_unlabeled(tot))
     return 0
