@@ -427,7 +427,9 @@ def test_shipped_models_cpp_equals_python(heldout_capture, optimize):
 # Session 19 (CornerdetNet at 0.05, the verifier at 0.55 on every corner, configs/cnn.yaml): 0.820 (1059 / 1292), 1
 # scorer's wrong, 0 wrong ids, as before (0.822 with the verifier at 0.25, CornerdetNet at 0.2). The bounds stay.
 # Session 25 (three RecogNets, labeling.solo_confidence 0.9): 0.824 (1065 / 1292), 0 wrong ids; the bounds stay.
-HELDOUT_MIN_LABELED_FRACTION = 0.81
+# Session 26 (wider candidate_quads filters in configs/cnn.yaml): 0.834 (1078 / 1292), 0 wrong; the bound rose from
+# 0.81 to 0.82.
+HELDOUT_MIN_LABELED_FRACTION = 0.82
 HELDOUT_MAX_WRONG_IDS = 0  # labels naming a suit corner that is not there: measured 0
 HELDOUT_MAX_WRONG_LABELS = 2  # the scorer's count, mislocated ones included
 
@@ -464,8 +466,9 @@ def test_shipped_models_label_a_heldout_scene(heldout_capture):
 # ids; the bound rose from 0.83 to 0.85. Session 19 (CornerdetNet at 0.05, the verifier at 0.55 on every corner):
 # 0.859 (1110 / 1292), 1 scorer's wrong, 0 wrong ids, as before. Session 22 (`min_neighbours` 1, `read_across`):
 # 0.870 (1124 / 1292), 1 scorer's wrong, 0 wrong ids; the bound rose from 0.85 to 0.86. Session 25 (three RecogNets,
-# labeling.solo_confidence 0.9): 0.872 (1126 / 1292), 0 wrong ids, no wrong 3D point; the bound stays.
-HELDOUT_MIN_MULTIVIEW_FRACTION = 0.86
+# labeling.solo_confidence 0.9): 0.872 (1126 / 1292), 0 wrong ids, no wrong 3D point; the bound stays. Session 26
+# (wider candidate_quads filters): 0.882 (1139 / 1292), 0 wrong, 321 points, none wrong; the bound rose to 0.87.
+HELDOUT_MIN_MULTIVIEW_FRACTION = 0.87
 # Session 22 (`read_across`): on this 4-camera scene the squares read across cameras label only corners that the
 # check labels anyway (1110 / 1292 with and without it at `min_neighbours` 2, 1 scorer's wrong, 0 wrong ids);
 # labelbench's 16 cameras gain 0.8 points (docs/cnn.md "Reading across cameras"). The bound: no loss.
