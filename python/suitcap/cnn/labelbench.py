@@ -221,14 +221,16 @@ UNLABELED_TITLES = {
 
 # Bands of a corner's square size in the image (px): the longest side of the code squares through it, from the truth.
 SIZE_BANDS = (0.0, 16.0, 20.0, 25.0, 30.0, 40.0)
+SIZE_BAND_NAMES = tuple(f"{lo:g}-{hi:g}" for lo, hi in zip(SIZE_BANDS[:-1], SIZE_BANDS[1:], strict=True)) + (
+    f">= {SIZE_BANDS[-1]:g}",
+)
 
 
 def _size_band(side: float) -> str:
-    """The SIZE_BANDS label of a longest side: "20-25", ">= 40", or "-" where no code square of it is projected."""
+    """The SIZE_BAND_NAMES entry of a longest side ("20-25", ">= 40"); "-" where no code square of it is projected."""
     if not side > 0:
         return "-"
-    k = int(np.searchsorted(SIZE_BANDS, side, side="right")) - 1
-    return f">= {SIZE_BANDS[-1]:g}" if k == len(SIZE_BANDS) - 1 else f"{SIZE_BANDS[k]:g}-{SIZE_BANDS[k + 1]:g}"
+    return SIZE_BAND_NAMES[int(np.searchsorted(SIZE_BANDS, side, side="right")) - 1]
 
 
 def _longest_sides(truth: dict) -> dict:
@@ -347,14 +349,13 @@ def unlabeled(capture: Path, run: Path, tol: float | None = None) -> dict:
 
 
 def add_unlabeled(a: dict | None, b: dict) -> dict:
-    """The sum of two :func:`unlabeled` counts (``a`` None: ``b``)."""
-    if a is None:
-        return {k: (v if k != "by_size" else {band: dict(c) for band, c in v.items()}) for k, v in b.items()}
-    out = {k: a[k] + v for k, v in b.items() if k != "by_size"}
-    sizes = {band: dict(c) for band, c in a.get("by_size", {}).items()}
-    for band, c in b.get("by_size", {}).items():
-        sizes[band] = {k: sizes.get(band, {}).get(k, 0) + v for k, v in c.items()}
-    out["by_size"] = sizes
+    """The sum of two :func:`unlabeled` counts (``a`` None: a copy of ``b``)."""
+    a = a or {}
+    sizes = {band: Counter(c) for band, c in a.get("by_size", {}).items()}
+    for band, c in b["by_size"].items():
+        sizes.setdefault(band, Counter()).update(c)
+    out = {k: a.get(k, 0) + v for k, v in b.items() if k != "by_size"}
+    out["by_size"] = {band: dict(c) for band, c in sizes.items()}
     return out
 
 
@@ -369,7 +370,7 @@ def format_unlabeled(c: dict) -> str:
                 lines.append(f"    {UNLABELED_TITLES[w]:68s} {c[w]:8d} {100 * c[w] / n:6.2f} %")
     sizes = c.get("by_size") or {}
     if sizes:
-        order = [_size_band(lo + 1e-9) for lo in SIZE_BANDS] + ["-"]
+        order = (*SIZE_BAND_NAMES, "-")
         cols = [k for k in UNLABELED if k != "labeled_as_another"]
         lines.append("by the longest side of its code squares in that camera (px): share of the visible corners, then")
         lines.append("each bucket's share of the band's corners")
