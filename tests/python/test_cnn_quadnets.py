@@ -126,6 +126,36 @@ def test_training_lowers_the_loss(net, quad_samples, tmp_path):
     assert again["metrics"]["val"] == info["metrics"]["val"]
 
 
+def test_mixed_squares_are_two_squares_joined_across_and_negatives(quad_samples, tmp_path):
+    """--mixed-fraction: RejectorNet negatives made of the top of one white square and the bottom of another."""
+    S, M, N = quadnets.SIZE, quadnets.MARGIN, quadnets.INNER
+    upper, lower = np.full((S, S), 200, np.uint8), np.full((S, S), 90, np.uint8)
+    rng = np.random.default_rng(3)
+    tilt = np.tan(np.radians(12.0)) * S / 2 + 6.0  # the line's tilt and the seam
+    for _ in range(20):
+        m = train_quadnets.mixed_square(rng, upper, lower)
+        assert m.shape == (S, S) and m.dtype == np.uint8
+        assert (m[: int(M + 0.15 * N - tilt)] == 200).all()  # above the lowest line: the upper square
+        assert (m[int(np.ceil(M + 0.65 * N + tilt)) :] == 90).all()  # below the highest: the lower one
+        first_below = (m != 200).argmax(axis=0)  # per column: the line's crossing (then the seam, then the lower)
+        assert all((m[r:, c] != 200).all() for c, r in enumerate(first_below))
+    _, sink, _ = quad_samples
+    d = {"pixels": np.array(sink.pix, np.uint8), "label": np.array(sink.label, np.int8)}
+    d["positives"] = np.flatnonzero(d["label"] >= 0)
+    x, y = train_quadnets.rejector_batch(rng, d, d["positives"][:16], True, mixed=1.0)
+    assert tuple(x.shape) == (16, 1, S, S) and float(y.abs().sum()) == 0.0  # all negatives
+    x, y = train_quadnets.rejector_batch(rng, d, d["positives"][:16], False)
+    assert float(y.sum()) == 16  # without: the positives' upright targets
+    quads, _, _ = quad_samples
+    kw = dict(steps=1, seed=0, batch=4, lr=1e-3, threads=1, resume=False, synthetic=None)
+    with pytest.raises(ValueError, match="mixed-fraction"):
+        train_quadnets.train("recognet", quads, tmp_path / "o", tmp_path / "w", mixed=0.1, **kw)
+    with pytest.raises(ValueError, match="mixed-fraction"):
+        train_quadnets.train("rejector", quads, tmp_path / "o", tmp_path / "w", mixed=1.0, **kw)
+    info = train_quadnets.train("rejector", quads, tmp_path / "o", tmp_path / "w", mixed=0.5, **kw)
+    assert info["data"]["mixed_fraction"] == 0.5
+
+
 def test_recognet_ensemble_is_the_geometric_mean_of_its_members(quad_samples, tmp_path):
     quads, _, _ = quad_samples
     members = []
@@ -642,13 +672,18 @@ def test_annotated_images_give_the_same_quad_samples(train_capture, tmp_path):
     import suitcap
 
     pipe = suitcap.core().Pipeline(os.path.join(ROOT, "configs", "cnn.yaml"), [], list(suitcap.plugin_dirs()))
+    # generate makes its candidates with the config's candidate_quads options, and records them
+    from suitcap import compare
+
+    options = compare.config_candidate_options(os.path.join(ROOT, "configs", "cnn.yaml"))
+    assert options and json.loads(str(z["meta"]))["candidate_quads"] == dict(options)
     want = {"candidates": 0, "positive": 0, "negative": 0, "ignored": 0}
     cap = json.loads((train_capture / "capture.json").read_text())
     for cam in cap["cameras"]:
         grey = cv2.imread(str(train_capture / "images" / cam / "000000.png"), cv2.IMREAD_GRAYSCALE)
         truth = json.loads((train_capture / "truth" / "images" / cam / "000000.json").read_text())
         corners = np.array(pipe.detect_corners(grey), np.float64).reshape(-1, 3)
-        n = quaddata.image_samples(grey, truth, corners, np.random.default_rng(0), quaddata._Sink(), cam)
+        n = quaddata.image_samples(grey, truth, corners, np.random.default_rng(0), quaddata._Sink(), cam, options)
         for k in want:
             want[k] += n[k]
     # an annotation lists only the clean (visible) code squares: a candidate on an ambiguous square is a

@@ -96,7 +96,7 @@ class _Sink:
 
 def image_samples(grey8, truth: dict, corners: np.ndarray, rng: np.random.Generator, sink: _Sink, src: str, options=()):
     """Steps 1–4 for one image; returns per-image counts. ``options``: ``candidate_quads`` options as
-    (name, value) strings (the training data uses the defaults; ``suitcap compare`` passes its config's)."""
+    (name, value) strings (``generate`` and ``suitcap compare`` pass their config's; none: the generator's defaults)."""
     from suitcap import _core
 
     tids = np.array([c["id"] for c in truth["corners"] if c["state"] != "hidden"], np.int64)
@@ -154,12 +154,15 @@ def generate(
 ) -> dict:
     """quads-<split>.npz for every split of a ``suitcap.cnn.data`` dataset folder, plus the
     human-annotated images of ``annotations`` ({split: [annotation files or folders]},
-    docs/annotation-format.md) in their splits."""
+    docs/annotation-format.md) in their splits. The corners are ``config``'s corner detector's and the
+    candidates its ``candidate_quads`` options' (appendix B.1: the generator used at run time)."""
     import suitcap
     from suitcap import _core
+    from suitcap.compare import config_candidate_options
 
     # the run-time corner detector of the config (its quad classifier is not used here)
     pipe = _core.Pipeline(str(config), ["corner_detector.threads=2"], list(suitcap.plugin_dirs()))
+    options = config_candidate_options(config)
     caps = cdata.find_captures([data_root]) if data_root is not None else []
     by_split: dict[str, list[Path]] = {}
     for c in caps:
@@ -185,7 +188,7 @@ def generate(
                         raise ValueError(f"{img_path}: cannot read the image")
                     truth = json.loads((cap / "truth" / "images" / cam / f"{f:06d}.json").read_text())
                     corners = np.array(pipe.detect_corners(grey8), np.float64).reshape(-1, 3)
-                    n = image_samples(grey8, truth, corners, rng, sink, f"{cap.name}/{cam}/{f}")
+                    n = image_samples(grey8, truth, corners, rng, sink, f"{cap.name}/{cam}/{f}", options)
                     for k, v in n.items():
                         tot[k] = tot.get(k, 0) + v
                     done += 1
@@ -207,12 +210,14 @@ def generate(
                 if grey8 is None:
                     raise ValueError(f"{a.image_path}: cannot read the image (annotation {f})")
                 corners = np.array(pipe.detect_corners(grey8), np.float64).reshape(-1, 3)
-                n = image_samples(grey8, ann.to_truth(a), corners, rng, sink, f"annotation:{f}")
+                n = image_samples(grey8, ann.to_truth(a), corners, rng, sink, f"annotation:{f}", options)
                 for k, v in n.items():
                     tot[k] = tot.get(k, 0) + v
                 ann_files.append(str(f))
         meta = {"split": split, "captures": [cdata.capture_info(c) for c in split_caps], "counts": tot}
         meta["annotations"] = ann_files
+        meta["config"] = str(config)
+        meta["candidate_quads"] = dict(options)
         sink.save(Path(out) / f"quads-{split}.npz", meta)
         summary[split] = tot
     return summary
@@ -461,6 +466,13 @@ def main(argv=None) -> int:
         help="human-annotated images (suitcap.annotation files or folders) for split train/val/test; repeatable",
     )
     g.add_argument("--out", required=True, help="folder receiving quads-<split>.npz")
+    g.add_argument(
+        "--config",
+        type=Path,
+        default=Path("configs/cnn.yaml"),
+        help="pipeline config whose corner detector and candidate_quads options make the candidates "
+        "(default configs/cnn.yaml)",
+    )
     s = sub.add_parser("synthetic", help="synthetic upright code squares in the training glyph styles")
     s.add_argument("--n", type=int, default=40000)
     s.add_argument("--seed", type=int, default=0)
@@ -487,7 +499,11 @@ def main(argv=None) -> int:
         if a.data is None and not a.annotations:
             ap.error("generate: give --data and/or --annotations")
         ann = parse_annotation_args(a.annotations)
-        print(json.dumps(generate(Path(a.data) if a.data else None, Path(a.out), annotations=ann), indent=1))
+        print(
+            json.dumps(
+                generate(Path(a.data) if a.data else None, Path(a.out), annotations=ann, config=a.config), indent=1
+            )
+        )
     else:
         if not 0.0 <= a.pool_fraction <= 1.0:
             ap.error(f"--pool-fraction must lie in [0, 1], got {a.pool_fraction}")

@@ -103,13 +103,39 @@ def _homography_jitter(rng, img: np.ndarray, frac: float) -> np.ndarray:
 SYNTHETIC_FRACTION = 0.3  # RejectorNet samples drawn from the synthetic squares (positives) when given
 
 
-def rejector_batch(rng, d: dict, idx: np.ndarray, augment: bool, synthetic=None):
+def mixed_square(rng, upper: np.ndarray, lower: np.ndarray) -> np.ndarray:
+    """A mixed quad (a negative): two upright white squares' rectifications joined along a line across the square,
+    the upper one's above it, the lower one's below, as the rectification of a candidate whose two top corners lie
+    on an occluding surface and whose two bottom corners on the surface behind it (its white square partly hidden):
+    both white inside, every corner a true X-junction, the code cut. The line crosses at 15-65 % of the side, tilted
+    by up to 12 degrees, the lower part shifted by up to 6 px along it, with a dark seam of 0-6 px (the occluder's
+    shading at its contour)."""
+    ys = qn.MARGIN + rng.uniform(0.15, 0.65) * qn.INNER
+    slope = math.tan(math.radians(rng.uniform(-12.0, 12.0)))
+    line = ys + slope * (_XX - qn.SIZE / 2)
+    shift = np.float32([[1, 0, rng.uniform(-6.0, 6.0)], [0, 1, 0]])
+    low = cv2.warpAffine(lower, shift, (qn.SIZE, qn.SIZE), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    out = np.where(_YY < line, upper, low).astype(np.float32)
+    width = rng.uniform(0.0, 6.0)
+    if width > 0.3:
+        seam = np.clip(1.0 - np.abs(_YY - line) / width, 0.0, 1.0)
+        out = out * (1.0 - seam * rng.uniform(0.5, 1.0))
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def rejector_batch(rng, d: dict, idx: np.ndarray, augment: bool, synthetic=None, mixed: float = 0.0):
     """Images and 4-way upright targets; with synthetic given, SYNTHETIC_FRACTION of the samples are
-    synthetic upright squares (many more glyph shapes for the orientation decision)."""
+    synthetic upright squares (many more glyph shapes for the orientation decision); ``mixed`` of them are
+    :func:`mixed_square` negatives made from two of the split's positives."""
     x = np.empty((len(idx), 1, qn.SIZE, qn.SIZE), np.float32)
     y = np.zeros((len(idx), 4), np.float32)
+    pos = d.get("positives")
     for n, i in enumerate(idx):
-        if synthetic is not None and rng.random() < SYNTHETIC_FRACTION:
+        if mixed > 0 and pos is not None and len(pos) > 1 and rng.random() < mixed:
+            ja, jb = rng.choice(pos, 2, replace=False)
+            upper, lower = (np.rot90(d["pixels"][j], int(d["label"][j])) for j in (ja, jb))
+            img, lab = mixed_square(rng, upper, lower), -1
+        elif synthetic is not None and rng.random() < SYNTHETIC_FRACTION:
             img, lab = synthetic[rng.integers(len(synthetic))], 0
         else:
             img, lab = d["pixels"][i], int(d["label"][i])
@@ -322,9 +348,14 @@ def train(
     distill: float = 0.7,
     temperature: float = 2.0,
     init: Path | None = None,
+    mixed: float = 0.0,
 ) -> dict:
     if teacher is not None and net != "recognet":
         raise ValueError(f"--teacher distils a RecogNet, not a {net}")
+    if mixed and net != "rejector":
+        raise ValueError(f"--mixed-fraction makes RejectorNet negatives, not {net} samples")
+    if not 0.0 <= mixed < 1.0:
+        raise ValueError(f"--mixed-fraction {mixed} must lie in [0, 1)")
     if not 0.0 <= distill <= 1.0 or not temperature > 0:
         raise ValueError(f"distillation weight {distill} must be in [0, 1] and temperature {temperature} > 0")
     # the teacher is read (and its SHA-256 checked) before any data or training
@@ -339,6 +370,7 @@ def train(
     if net == "rejector":
         model = qn.RejectorNet()
         train_idx = np.flatnonzero(tr["label"] != -2)
+        tr["positives"] = np.flatnonzero(tr["label"] >= 0)
         syn_pix = np.load(synthetic)["pixels"] if synthetic is not None else None
     else:
         model = qn.RecogNet()
@@ -379,7 +411,7 @@ def train(
         model.train()
         idx = rng.choice(train_idx, batch) if draw_p is None else rng.choice(train_idx, batch, p=draw_p)
         if net == "rejector":
-            x, y = rejector_batch(rng, tr, idx, augment, syn_pix)
+            x, y = rejector_batch(rng, tr, idx, augment, syn_pix, mixed)
             loss = bce(model(x.to(device)), y.to(device))
         else:
             x, y = recognet_batch(rng, pix, codes, idx, augment, negatives)
@@ -444,6 +476,7 @@ def train(
         if syn_pix is not None:
             info["data"]["synthetic"] = int(len(syn_pix))
             info["data"]["synthetic_fraction"] = SYNTHETIC_FRACTION
+        info["data"]["mixed_fraction"] = mixed
         sha = qn.export_rejector(model, out / "rejector.pt")
     else:
         info["data"]["real_positives"] = int(n_real)
@@ -666,6 +699,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--work", type=Path, default=Path("build/cnn/quadnets"))
     ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument(
+        "--mixed-fraction",
+        type=float,
+        default=0.0,
+        help="RejectorNet: share of the samples that are mixed quads made from two positives (mixed_square), "
+        "negatives (default 0)",
+    )
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--seed", type=int, default=0)
@@ -712,7 +752,7 @@ def main(argv=None) -> int:
         info = train(
             a.net, a.quads, a.out, a.work, a.steps, a.seed, a.batch, a.lr, a.threads, a.resume, a.synthetic, a.device,
             real_fraction=a.real_fraction, teacher=a.teacher, distill=a.distill, temperature=a.temperature,
-            init=a.init,
+            init=a.init, mixed=a.mixed_fraction,
         )  # fmt: skip
     except (OSError, ValueError) as e:
         print(f"train_quadnets {a.net}: {e}", file=sys.stderr)
