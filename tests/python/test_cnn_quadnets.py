@@ -126,8 +126,9 @@ def test_training_lowers_the_loss(net, quad_samples, tmp_path):
     assert again["metrics"]["val"] == info["metrics"]["val"]
 
 
-def test_mixed_squares_are_two_squares_joined_across_and_negatives(quad_samples, tmp_path):
-    """--mixed-fraction: RejectorNet negatives made of the top of one white square and the bottom of another."""
+def test_mixed_and_substituted_squares_are_made_from_two_squares_as_negatives(quad_samples, tmp_path):
+    """--mixed-fraction: RejectorNet negatives made of the top of one white square and the bottom of another;
+    --substituted-fraction: a square with a corner cut off by another's."""
     S, M, N = quadnets.SIZE, quadnets.MARGIN, quadnets.INNER
     upper, lower = np.full((S, S), 200, np.uint8), np.full((S, S), 90, np.uint8)
     rng = np.random.default_rng(3)
@@ -139,11 +140,21 @@ def test_mixed_squares_are_two_squares_joined_across_and_negatives(quad_samples,
         assert (m[int(np.ceil(M + 0.65 * N + tilt)) :] == 90).all()  # below the highest: the lower one
         first_below = (m != 200).argmax(axis=0)  # per column: the line's crossing (then the seam, then the lower)
         assert all((m[r:, c] != 200).all() for c, r in enumerate(first_below))
+    # --substituted-fraction: one corner of the square cut off by an occluder whose own corner stands in for it
+    corners = [(M, M), (M, M + N - 1), (M + N - 1, M + N - 1), (M + N - 1, M)]  # (row, col) inside each corner
+    for _ in range(20):
+        m = train_quadnets.substituted_square(rng, upper, lower)
+        c = S // 2
+        assert (m[c - 6 : c + 6, c - 6 : c + 6] == 200).all()  # the square's middle stays the square's
+        assert any(m[r, col] < 200 for r, col in corners)  # a corner is the occluder's
+        assert m.max() <= 200
     _, sink, _ = quad_samples
     d = {"pixels": np.array(sink.pix, np.uint8), "label": np.array(sink.label, np.int8)}
     d["positives"] = np.flatnonzero(d["label"] >= 0)
     x, y = train_quadnets.rejector_batch(rng, d, d["positives"][:16], True, mixed=1.0)
     assert tuple(x.shape) == (16, 1, S, S) and float(y.abs().sum()) == 0.0  # all negatives
+    x, y = train_quadnets.rejector_batch(rng, d, d["positives"][:16], True, mixed=0.5, substituted=0.5)
+    assert float(y.abs().sum()) == 0.0
     x, y = train_quadnets.rejector_batch(rng, d, d["positives"][:16], False)
     assert float(y.sum()) == 16  # without: the positives' upright targets
     quads, _, _ = quad_samples
@@ -152,8 +163,12 @@ def test_mixed_squares_are_two_squares_joined_across_and_negatives(quad_samples,
         train_quadnets.train("recognet", quads, tmp_path / "o", tmp_path / "w", mixed=0.1, **kw)
     with pytest.raises(ValueError, match="mixed-fraction"):
         train_quadnets.train("rejector", quads, tmp_path / "o", tmp_path / "w", mixed=1.0, **kw)
-    info = train_quadnets.train("rejector", quads, tmp_path / "o", tmp_path / "w", mixed=0.5, **kw)
-    assert info["data"]["mixed_fraction"] == 0.5
+    with pytest.raises(ValueError, match="leave no positives"):
+        train_quadnets.train("rejector", quads, tmp_path / "o", tmp_path / "w", mixed=0.5, substituted=0.5, **kw)
+    with pytest.raises(ValueError, match="substituted-fraction"):
+        train_quadnets.train("recognet", quads, tmp_path / "o", tmp_path / "w", substituted=0.1, **kw)
+    info = train_quadnets.train("rejector", quads, tmp_path / "o", tmp_path / "w", mixed=0.3, substituted=0.2, **kw)
+    assert info["data"]["mixed_fraction"] == 0.3 and info["data"]["substituted_fraction"] == 0.2
 
 
 def test_recognet_ensemble_is_the_geometric_mean_of_its_members(quad_samples, tmp_path):

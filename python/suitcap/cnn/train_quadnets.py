@@ -123,18 +123,54 @@ def mixed_square(rng, upper: np.ndarray, lower: np.ndarray) -> np.ndarray:
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def rejector_batch(rng, d: dict, idx: np.ndarray, augment: bool, synthetic=None, mixed: float = 0.0):
+def substituted_square(rng, square: np.ndarray, occluder: np.ndarray) -> np.ndarray:
+    """A corner substitution (a negative): the rectification of a candidate one of whose corners is hidden behind an
+    occluding surface, the occluder's own junction next to it standing in. ``square``'s content is warped as the
+    rectification from the stand-in (its true corner 8-14 px, 3-5 image px, away from where the candidate puts it);
+    beyond a line across that corner (the contour, between the corner and the square's centre, covering the true
+    corner) lies ``occluder``, shifted so that its own corner of that kind sits on the candidate's corner, with a dark
+    seam of 0-4 px. Every corner is an X-junction of the right polarity; one corner of the white square is cut off."""
+    k = int(rng.integers(4))
+    corner = _CORNERS[k]
+    centre = np.float32([qn.SIZE / 2 - 0.5, qn.SIZE / 2 - 0.5])
+    ang = rng.uniform(0, 2 * math.pi)
+    delta = rng.uniform(8.0, 14.0) * np.float32([math.cos(ang), math.sin(ang)])
+    dst = _CORNERS.copy()
+    dst[k] = corner - delta  # where the true corner shows in the candidate's rectification
+    h = cv2.getPerspectiveTransform(_CORNERS, dst.astype(np.float32))
+    warped = cv2.warpPerspective(square, h, (qn.SIZE, qn.SIZE), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    shift = np.float32([[1, 0, rng.uniform(-1.0, 1.0)], [0, 1, rng.uniform(-1.0, 1.0)]])
+    occ = cv2.warpAffine(occluder, shift, (qn.SIZE, qn.SIZE), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    # the contour: normal about the direction from the centre to the corner, far enough in to cover both corners
+    out_dir = (corner - centre) / np.linalg.norm(corner - centre)
+    turn = math.radians(rng.uniform(-35.0, 35.0))
+    nrm = np.float32([[math.cos(turn), -math.sin(turn)], [math.sin(turn), math.cos(turn)]]) @ out_dir
+    cover = min(float(nrm @ (corner - centre)), float(nrm @ (dst[k] - centre))) - rng.uniform(4.0, 16.0)
+    side = (_XX - centre[0]) * nrm[0] + (_YY - centre[1]) * nrm[1] - cover  # > 0: the occluder
+    out = np.where(side > 0, occ, warped).astype(np.float32)
+    width = rng.uniform(0.0, 4.0)
+    if width > 0.3:
+        seam = np.clip(1.0 - np.abs(side) / width, 0.0, 1.0)
+        out = out * (1.0 - seam * rng.uniform(0.5, 1.0))
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def rejector_batch(
+    rng, d: dict, idx: np.ndarray, augment: bool, synthetic=None, mixed: float = 0.0, substituted: float = 0.0
+):
     """Images and 4-way upright targets; with synthetic given, SYNTHETIC_FRACTION of the samples are
     synthetic upright squares (many more glyph shapes for the orientation decision); ``mixed`` of them are
-    :func:`mixed_square` negatives made from two of the split's positives."""
+    :func:`mixed_square` negatives and ``substituted`` of them :func:`substituted_square` negatives, made from two
+    of the split's positives (``d["positives"]``)."""
     x = np.empty((len(idx), 1, qn.SIZE, qn.SIZE), np.float32)
     y = np.zeros((len(idx), 4), np.float32)
     pos = d.get("positives")
     for n, i in enumerate(idx):
-        if mixed > 0 and pos is not None and len(pos) > 1 and rng.random() < mixed:
+        u = rng.random() if (mixed > 0 or substituted > 0) and pos is not None and len(pos) > 1 else 1.0
+        if u < mixed + substituted:
             ja, jb = rng.choice(pos, 2, replace=False)
-            upper, lower = (np.rot90(d["pixels"][j], int(d["label"][j])) for j in (ja, jb))
-            img, lab = mixed_square(rng, upper, lower), -1
+            a, b = (np.rot90(d["pixels"][j], int(d["label"][j])) for j in (ja, jb))
+            img, lab = (mixed_square(rng, a, b) if u < mixed else substituted_square(rng, a, b)), -1
         elif synthetic is not None and rng.random() < SYNTHETIC_FRACTION:
             img, lab = synthetic[rng.integers(len(synthetic))], 0
         else:
@@ -349,13 +385,17 @@ def train(
     temperature: float = 2.0,
     init: Path | None = None,
     mixed: float = 0.0,
+    substituted: float = 0.0,
 ) -> dict:
     if teacher is not None and net != "recognet":
         raise ValueError(f"--teacher distils a RecogNet, not a {net}")
-    if mixed and net != "rejector":
-        raise ValueError(f"--mixed-fraction makes RejectorNet negatives, not {net} samples")
-    if not 0.0 <= mixed < 1.0:
-        raise ValueError(f"--mixed-fraction {mixed} must lie in [0, 1)")
+    for name, v in (("--mixed-fraction", mixed), ("--substituted-fraction", substituted)):
+        if v and net != "rejector":
+            raise ValueError(f"{name} makes RejectorNet negatives, not {net} samples")
+        if not 0.0 <= v < 1.0:
+            raise ValueError(f"{name} {v} must lie in [0, 1)")
+    if mixed + substituted >= 1.0:
+        raise ValueError(f"--mixed-fraction {mixed} and --substituted-fraction {substituted} leave no positives")
     if not 0.0 <= distill <= 1.0 or not temperature > 0:
         raise ValueError(f"distillation weight {distill} must be in [0, 1] and temperature {temperature} > 0")
     # the teacher is read (and its SHA-256 checked) before any data or training
@@ -411,7 +451,7 @@ def train(
         model.train()
         idx = rng.choice(train_idx, batch) if draw_p is None else rng.choice(train_idx, batch, p=draw_p)
         if net == "rejector":
-            x, y = rejector_batch(rng, tr, idx, augment, syn_pix, mixed)
+            x, y = rejector_batch(rng, tr, idx, augment, syn_pix, mixed, substituted)
             loss = bce(model(x.to(device)), y.to(device))
         else:
             x, y = recognet_batch(rng, pix, codes, idx, augment, negatives)
@@ -477,6 +517,7 @@ def train(
             info["data"]["synthetic"] = int(len(syn_pix))
             info["data"]["synthetic_fraction"] = SYNTHETIC_FRACTION
         info["data"]["mixed_fraction"] = mixed
+        info["data"]["substituted_fraction"] = substituted
         sha = qn.export_rejector(model, out / "rejector.pt")
     else:
         info["data"]["real_positives"] = int(n_real)
@@ -706,6 +747,13 @@ def main(argv=None) -> int:
         help="RejectorNet: share of the samples that are mixed quads made from two positives (mixed_square), "
         "negatives (default 0)",
     )
+    ap.add_argument(
+        "--substituted-fraction",
+        type=float,
+        default=0.0,
+        help="RejectorNet: share of the samples that are corner substitutions at an occluding contour made from two "
+        "positives (substituted_square), negatives (default 0)",
+    )
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--seed", type=int, default=0)
@@ -752,7 +800,7 @@ def main(argv=None) -> int:
         info = train(
             a.net, a.quads, a.out, a.work, a.steps, a.seed, a.batch, a.lr, a.threads, a.resume, a.synthetic, a.device,
             real_fraction=a.real_fraction, teacher=a.teacher, distill=a.distill, temperature=a.temperature,
-            init=a.init, mixed=a.mixed_fraction,
+            init=a.init, mixed=a.mixed_fraction, substituted=a.substituted_fraction,
         )  # fmt: skip
     except (OSError, ValueError) as e:
         print(f"train_quadnets {a.net}: {e}", file=sys.stderr)
