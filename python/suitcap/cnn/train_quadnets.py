@@ -103,6 +103,16 @@ def _homography_jitter(rng, img: np.ndarray, frac: float) -> np.ndarray:
 SYNTHETIC_FRACTION = 0.3  # RejectorNet samples drawn from the synthetic squares (positives) when given
 
 
+def _dark_seam(rng, img: np.ndarray, dist: np.ndarray, max_width: float) -> np.ndarray:
+    """``img`` (float) darkened along an occluding contour, ``dist`` its signed distance in px: a seam of 0 to
+    ``max_width`` px (none under 0.3), 50-100 % dark at the contour (the occluder's shading); as bytes."""
+    width = rng.uniform(0.0, max_width)
+    if width > 0.3:
+        seam = np.clip(1.0 - np.abs(dist) / width, 0.0, 1.0)
+        img = img * (1.0 - seam * rng.uniform(0.5, 1.0))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
 def mixed_square(rng, upper: np.ndarray, lower: np.ndarray) -> np.ndarray:
     """A mixed quad (a negative): two upright white squares' rectifications joined along a line across the square,
     the upper one's above it, the lower one's below, as the rectification of a candidate whose two top corners lie
@@ -115,12 +125,7 @@ def mixed_square(rng, upper: np.ndarray, lower: np.ndarray) -> np.ndarray:
     line = ys + slope * (_XX - qn.SIZE / 2)
     shift = np.float32([[1, 0, rng.uniform(-6.0, 6.0)], [0, 1, 0]])
     low = cv2.warpAffine(lower, shift, (qn.SIZE, qn.SIZE), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-    out = np.where(_YY < line, upper, low).astype(np.float32)
-    width = rng.uniform(0.0, 6.0)
-    if width > 0.3:
-        seam = np.clip(1.0 - np.abs(_YY - line) / width, 0.0, 1.0)
-        out = out * (1.0 - seam * rng.uniform(0.5, 1.0))
-    return np.clip(out, 0, 255).astype(np.uint8)
+    return _dark_seam(rng, np.where(_YY < line, upper, low).astype(np.float32), _YY - line, 6.0)
 
 
 def substituted_square(rng, square: np.ndarray, occluder: np.ndarray) -> np.ndarray:
@@ -147,12 +152,7 @@ def substituted_square(rng, square: np.ndarray, occluder: np.ndarray) -> np.ndar
     nrm = np.float32([[math.cos(turn), -math.sin(turn)], [math.sin(turn), math.cos(turn)]]) @ out_dir
     cover = min(float(nrm @ (corner - centre)), float(nrm @ (dst[k] - centre))) - rng.uniform(4.0, 16.0)
     side = (_XX - centre[0]) * nrm[0] + (_YY - centre[1]) * nrm[1] - cover  # > 0: the occluder
-    out = np.where(side > 0, occ, warped).astype(np.float32)
-    width = rng.uniform(0.0, 4.0)
-    if width > 0.3:
-        seam = np.clip(1.0 - np.abs(side) / width, 0.0, 1.0)
-        out = out * (1.0 - seam * rng.uniform(0.5, 1.0))
-    return np.clip(out, 0, 255).astype(np.uint8)
+    return _dark_seam(rng, np.where(side > 0, occ, warped).astype(np.float32), side, 4.0)
 
 
 def rejector_batch(
