@@ -2,6 +2,7 @@
 
 import json
 
+import pytest
 from suitcap.cnn import labelbench
 
 
@@ -80,6 +81,15 @@ def test_unlabeled_puts_every_visible_corner_in_one_bucket(tmp_path):
     assert two["visible"] == 36 and two["by_size"]["20-25"]["labeled"] == 8 and c["by_size"]["20-25"]["labeled"] == 4
     table = labelbench.format_unlabeled(two)
     assert "20-25" in table and "by the longest side" in table
+    # other bands (--size-bands): the same corners, split at 18 and 21 px
+    bands = labelbench.parse_size_bands("0,18,21")
+    fine = labelbench.unlabeled(cap, run, bands=bands)
+    assert set(fine["by_size"]) == {"18-21", "-"} and fine["by_size"]["18-21"] == by["20-25"]
+    assert "18-21" in labelbench.format_unlabeled(fine, bands)
+    assert labelbench.size_band_names(bands) == ("0-18", "18-21", ">= 21")
+    for bad in ("", "0", "5,10", "0,20,20", "0,x", "0,nan"):
+        with pytest.raises(ValueError, match="--size-bands"):
+            labelbench.parse_size_bands(bad)
 
 
 def test_a_run_made_with_another_config_is_redone(tmp_path):

@@ -18,7 +18,8 @@ Wrong labels are split as ``suitcap eval`` splits them: wrong ids (the claimed c
 right ids where the truth calls the corner hidden, and mislocated ones (the claimed corner 1.5-3 px
 from the detection). Writes DIR/labelbench.json. ``--list-wrong`` lists the last stage's wrong ids and the
 stage that gave each; ``--unlabeled`` counts where the visible corners the last stage left unlabeled are
-(not detected, a point but not this camera, one camera only, a whole square no camera labeled and why, ...).
+(not detected, a point but not this camera, one camera only, a whole square no camera labeled and why, ...),
+also by the size of the squares in the image (``--size-bands``: the bands' lower edges in px).
 """
 
 from __future__ import annotations
@@ -220,17 +221,33 @@ UNLABELED_TITLES = {
 
 
 # Bands of a corner's square size in the image (px): the longest side of the code squares through it, from the truth.
+# ``--size-bands`` sets others (the lower edges, from 0).
 SIZE_BANDS = (0.0, 16.0, 20.0, 25.0, 30.0, 40.0)
-SIZE_BAND_NAMES = tuple(f"{lo:g}-{hi:g}" for lo, hi in zip(SIZE_BANDS[:-1], SIZE_BANDS[1:], strict=True)) + (
-    f">= {SIZE_BANDS[-1]:g}",
-)
 
 
-def _size_band(side: float) -> str:
-    """The SIZE_BAND_NAMES entry of a longest side ("20-25", ">= 40"); "-" where no code square of it is projected."""
+def size_band_names(bands=SIZE_BANDS) -> tuple:
+    """The names of the bands with these lower edges: "0-16", ..., ">= 40"."""
+    return tuple(f"{lo:g}-{hi:g}" for lo, hi in zip(bands[:-1], bands[1:], strict=True)) + (f">= {bands[-1]:g}",)
+
+
+def parse_size_bands(text: str) -> tuple:
+    """``--size-bands``: comma-separated lower edges in px, from 0 and increasing ("0,16,20,25")."""
+    try:
+        bands = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--size-bands {text!r}: comma-separated numbers (px), e.g. 0,16,20,25,30,40") from None
+    rising = all(b > a for a, b in zip(bands[:-1], bands[1:], strict=True))
+    if len(bands) < 2 or bands[0] != 0 or not all(np.isfinite(bands)) or not rising:
+        raise ValueError(f"--size-bands {text!r}: at least two increasing edges, the first 0")
+    return bands
+
+
+def _size_band(side: float, bands=SIZE_BANDS) -> str:
+    """The :func:`size_band_names` entry of a longest side ("20-25", ">= 40"); "-" where no code square of it is
+    projected."""
     if not side > 0:
         return "-"
-    return SIZE_BAND_NAMES[int(np.searchsorted(SIZE_BANDS, side, side="right")) - 1]
+    return size_band_names(bands)[int(np.searchsorted(bands, side, side="right")) - 1]
 
 
 def _longest_sides(truth: dict) -> dict:
@@ -264,12 +281,13 @@ def _square_case(square: dict, near: dict, run: dict) -> str:
     return "no_valid_quad"
 
 
-def unlabeled(capture: Path, run: Path, tol: float | None = None) -> dict:
+def unlabeled(capture: Path, run: Path, tol: float | None = None, bands=SIZE_BANDS) -> dict:
     """Every camera-visible corner of a capture's run, counted once in the first UNLABELED bucket that applies to it
     after the run's last stage (``temporal/`` if there, else the frames' labels of the multi-view check, else the
     images' own; points from the same), and the "whole_square" ones again by WHOLE_SQUARE. A label counts as the
     scorer counts it: its detection within ``tol`` (the scorer's 1.5 px) of the corner. ``by_size`` holds the same
-    UNLABELED counts per band of the corner's square size in that camera (:data:`SIZE_BANDS`, :func:`_size_band`)."""
+    UNLABELED counts per band of the corner's square size in that camera (``bands``: the lower edges,
+    :func:`_size_band`)."""
     from suitcap import eval as ev
 
     tol = ev.MATCH_PX if tol is None else tol
@@ -341,7 +359,7 @@ def unlabeled(capture: Path, run: Path, tol: float | None = None) -> dict:
                 else:
                     b = "no_whole_square"
                 counts[b] += 1
-                band = by_size.setdefault(_size_band(sides.get(cid, 0.0)), dict.fromkeys(UNLABELED, 0))
+                band = by_size.setdefault(_size_band(sides.get(cid, 0.0), bands), dict.fromkeys(UNLABELED, 0))
                 band[b] += 1
     counts["visible"] = sum(counts[k] for k in UNLABELED)
     counts["by_size"] = by_size
@@ -359,8 +377,9 @@ def add_unlabeled(a: dict | None, b: dict) -> dict:
     return out
 
 
-def format_unlabeled(c: dict) -> str:
-    """The buckets of :func:`unlabeled` as a table: corners and share of the visible corners."""
+def format_unlabeled(c: dict, bands=SIZE_BANDS) -> str:
+    """The buckets of :func:`unlabeled` as a table: corners and share of the visible corners; the size bands in the
+    order of ``bands`` (those :func:`unlabeled` counted with)."""
     n = max(c["visible"], 1)
     lines = [f"{c['visible']} camera-visible corners, after the last stage:"]
     for k in UNLABELED:
@@ -370,7 +389,7 @@ def format_unlabeled(c: dict) -> str:
                 lines.append(f"    {UNLABELED_TITLES[w]:68s} {c[w]:8d} {100 * c[w] / n:6.2f} %")
     sizes = c.get("by_size") or {}
     if sizes:
-        order = (*SIZE_BAND_NAMES, "-")
+        order = (*size_band_names(bands), "-")
         cols = [k for k in UNLABELED if k != "labeled_as_another"]
         lines.append("by the longest side of its code squares in that camera (px): share of the visible corners, then")
         lines.append("each bucket's share of the band's corners")
@@ -411,7 +430,16 @@ def main(argv=None) -> int:
         action="store_true",
         help="count where the visible corners the last stage did not label are (not detected, no point, ...)",
     )
+    ap.add_argument(
+        "--size-bands",
+        default=",".join(f"{b:g}" for b in SIZE_BANDS),
+        help="with --unlabeled: the lower edges (px) of the bands of the squares' longest side (default %(default)s)",
+    )
     a = ap.parse_args(argv)
+    try:
+        bands = parse_size_bands(a.size_bands)
+    except ValueError as e:
+        ap.error(str(e))
     s = run(a.out, a.captures, a.frames, a.config, a.seed, render_only=a.render_only, rescore=a.rescore)
     if a.render_only:
         return 0
@@ -451,9 +479,9 @@ def main(argv=None) -> int:
         tot = None
         for row in s["captures"]:
             cap = a.out / f"cap-{row['seed']}"
-            tot = add_unlabeled(tot, unlabeled(cap / "capture", cap / "run"))
+            tot = add_unlabeled(tot, unlabeled(cap / "capture", cap / "run", bands=bands))
         if tot is not None:
-            print(format_unlabeled(tot))
+            print(format_unlabeled(tot, bands))
     return 0
 
 
