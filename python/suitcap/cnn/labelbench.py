@@ -25,6 +25,7 @@ also by the size of the squares in the image (``--size-bands``: the bands' lower
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -225,8 +226,10 @@ UNLABELED_TITLES = {
 SIZE_BANDS = (0.0, 16.0, 20.0, 25.0, 30.0, 40.0)
 
 
+@functools.lru_cache(maxsize=8)
 def size_band_names(bands=SIZE_BANDS) -> tuple:
-    """The names of the bands with these lower edges: "0-16", ..., ">= 40"."""
+    """The names of the bands with these lower edges (a tuple): "0-16", ..., ">= 40"; made once per tuple, as
+    :func:`_size_band` asks for them at every corner."""
     return tuple(f"{lo:g}-{hi:g}" for lo, hi in zip(bands[:-1], bands[1:], strict=True)) + (f">= {bands[-1]:g}",)
 
 
