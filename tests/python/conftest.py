@@ -31,3 +31,14 @@ def user_styles():
     yield
     glyphs._USER.clear()
     glyphs._USER.update(saved)
+
+
+@pytest.fixture(scope="module")
+def torch_two_threads():
+    """torch at 2 threads for a test module (the CI machine's cores), restored after it."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(2)
+    yield
+    torch.set_num_threads(old)

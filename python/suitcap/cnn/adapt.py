@@ -312,9 +312,7 @@ def adapt(
         "sha256": sha,
         "file": "recognet.pt",
     }
-    tmp = out / "recognet.json.tmp"
-    tmp.write_text(json.dumps(info, indent=1))
-    tmp.replace(out / "recognet.json")
+    tq.write_record(out / "recognet.json", info)
     _card(out, info)
     return info
 

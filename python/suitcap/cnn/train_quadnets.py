@@ -540,10 +540,15 @@ def train(
         sha = qn.export_recognet(model, out / "recognet.pt")
     info["sha256"] = sha
     info["file"] = f"{net}.pt"
-    tmp = out / f"{net}.json.tmp"
-    tmp.write_text(json.dumps(info, indent=1))
-    tmp.replace(out / f"{net}.json")
+    write_record(out / f"{net}.json", info)
     return info
+
+
+def write_record(path: Path, info: dict) -> None:
+    """A model's JSON record, written atomically (a temporary file beside it, then renamed)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(info, indent=1))
+    tmp.replace(path)
 
 
 def ensemble(members: list[Path], quads: Path | None, out: Path) -> dict:
@@ -587,9 +592,7 @@ def ensemble(members: list[Path], quads: Path | None, out: Path) -> dict:
         "sha256": sha,
         "file": "recognet.pt",
     }
-    tmp = out / "recognet.json.tmp"
-    tmp.write_text(json.dumps(info, indent=1))
-    tmp.replace(out / "recognet.json")
+    write_record(out / "recognet.json", info)
     return info
 
 
