@@ -92,7 +92,6 @@ def _member(layers) -> qn.RecogNet:
     convs, (fc_w, fc_b), (hd_w, hd_b) = layers[:4], layers[4], layers[5]
     channels = tuple(int(w.shape[0]) for w, _ in convs)
     net = qn.RecogNet(channels=channels, hidden=int(fc_w.shape[0]), n_classes=int(hd_w.shape[0]) // 2)
-    bn_eps = []
     conv_mods = [m for m in net.features if isinstance(m, nn.Conv2d)]
     bn_mods = [m for m in net.features if isinstance(m, nn.BatchNorm2d)]
     lin = [m for m in net.trunk if isinstance(m, nn.Linear)]
@@ -107,7 +106,6 @@ def _member(layers) -> qn.RecogNet:
             bn.bias.copy_(b)
             bn.running_mean.zero_()
             bn.running_var.fill_(1.0 - bn.eps)
-            bn_eps.append(bn.eps)
         if lin[0].weight.shape != fc_w.shape or net.heads.weight.shape != hd_w.shape:
             raise AdaptError("the frozen linear layers do not fit a RecogNet of their channel counts")
         lin[0].weight.copy_(fc_w)
@@ -209,15 +207,19 @@ def fine_tune(
     return losses
 
 
-def _metrics(model, quads: Path | None) -> dict:
-    out = {}
+def _score_splits(quads: Path | None) -> dict:
+    """The upright val / test squares of a quads folder (read once, scored for the base and the adapted reader)."""
     if quads is None:
-        return out
-    for split in ("val", "test"):
-        if (Path(quads) / f"quads-{split}.npz").is_file():
-            pix, codes = tq.upright(tq.load_split(quads, split))
-            out[split] = tq.recognet_metrics(model, pix, codes)
-    return out
+        return {}
+    return {
+        split: tq.upright(tq.load_split(quads, split))
+        for split in ("val", "test")
+        if (Path(quads) / f"quads-{split}.npz").is_file()
+    }
+
+
+def _metrics(model, splits: dict) -> dict:
+    return {split: tq.recognet_metrics(model, pix, codes) for split, (pix, codes) in splits.items()}
 
 
 def adapt(
@@ -261,7 +263,8 @@ def adapt(
         real = tq.upright(tr)
         negatives = tr["pixels"][tr["label"] == -1]
         del tr
-    base_metrics = _metrics(model, quads)
+    splits = _score_splits(quads)
+    base_metrics = _metrics(model, splits)
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     # a finished member is reused only by a rerun of the same job (base file, styles, data, schedule)
@@ -291,7 +294,7 @@ def adapt(
             {"first": float(np.mean(ls[: min(50, len(ls))])), "last": float(np.mean(ls[-min(50, len(ls)) :]))}
         )
     model.eval()
-    metrics = _metrics(model, quads)
+    metrics = _metrics(model, splits)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     sha = qn.export_recognet(model, out / "recognet.pt")
