@@ -518,6 +518,10 @@ HELDOUT_MIN_MULTIVIEW_FRACTION = 0.87
 # check labels anyway (1110 / 1292 with and without it at `min_neighbours` 2, 1 scorer's wrong, 0 wrong ids);
 # labelbench's 16 cameras gain 0.8 points (docs/cnn.md "Reading across cameras"). The bound: no loss.
 HELDOUT_MIN_READ_ACROSS_GAIN = 0
+# Session 31 (`complete_rounds` 3, `complete_tolerance` 0.08 on top of configs/cnn.yaml): on this 4-camera scene
+# square completion in 3D adds 4 points and labels 2 more visible corners (1139 -> 1141 of 1292, 0 wrong, 321 -> 325
+# points, none wrong); labelbench's 16 cameras gain more (docs/cnn.md "Session 31"). The bound: one corner more.
+HELDOUT_MIN_COMPLETION_GAIN = 1
 
 
 def test_multiview_check_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):
@@ -578,6 +582,41 @@ def test_reading_across_cameras_labels_more_of_a_heldout_capture(heldout_capture
     assert on["labeled_ids"] >= off["labeled_ids"] + HELDOUT_MIN_READ_ACROSS_GAIN, (on, off)
     assert results["true"]["points3d"]["wrong"] == 0
     assert results["true"]["points3d"]["points"] >= results["false"]["points3d"]["points"]
+
+
+def test_square_completion_in_3d_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):
+    """Square completion in 3D (`multiview.complete_rounds` 3, `complete_tolerance` 0.08; session 31) on top of
+    configs/cnn.yaml on the held-out scene: squares with three triangulated corners give their fourth a point from
+    two or more cameras, and the frames' checked labels name more visible corners than the same run without it,
+    with no wrong id and no wrong 3D point."""
+    import suitcap
+    from suitcap import eval as ev
+
+    core, _ = _shipped()
+    cap = heldout_capture
+    images = str(cap / "images" / "{camera}" / "{frame}.png")
+    results, completed = {}, {}
+    for rounds in ("0", "3"):
+        run = tmp_path / f"run-{rounds}"
+        # off in configs/cnn.yaml: on labelbench +0.21 points, the same wrong ids, but 2.2 % of the added labels wrong
+        overrides = [
+            "temporal.enabled=false",
+            f"multiview.complete_rounds={rounds}",
+            "multiview.complete_tolerance=0.08",
+        ]
+        core.run_capture(
+            os.path.join(ROOT, "configs", "cnn.yaml"), str(cap / "rig"), str(cap / "suit.json"), images, str(run),
+            overrides, list(suitcap.plugin_dirs()), False, True, True,
+        )  # fmt: skip
+        results[rounds] = ev.evaluate(cap, run, c3d=None)
+        frames = [json.loads(p.read_text()) for p in sorted((run / "frames").glob("*.json"))]
+        completed[rounds] = [sum(f["multiview"][k] for f in frames) for k in ("completed_points", "completed_labels")]
+    assert completed["0"] == [0, 0] and min(completed["3"]) > 0, completed
+    off, on = results["0"]["labels_multiview"], results["3"]["labels_multiview"]
+    assert on["wrong_id"] <= HELDOUT_MAX_WRONG_IDS and on["wrong"] <= HELDOUT_MAX_WRONG_LABELS, on
+    assert on["labeled_ids"] >= off["labeled_ids"] + HELDOUT_MIN_COMPLETION_GAIN, (on, off)
+    assert results["3"]["points3d"]["wrong"] == 0
+    assert results["3"]["points3d"]["points"] > results["0"]["points3d"]["points"]
 
 
 def test_temporal_propagation_carries_labels_between_the_frames_of_a_heldout_capture(heldout_capture, tmp_path):
