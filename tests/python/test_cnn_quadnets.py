@@ -550,29 +550,33 @@ def test_multiview_check_labels_more_of_a_heldout_capture(heldout_capture, tmp_p
     assert r["points3d"]["wrong"] == 0 and r["points3d"]["points"] > 200
 
 
+def _run_heldout(cap, run, overrides):
+    """The whole pipeline (configs/cnn.yaml with `overrides`) on the held-out scene into `run`: the scorer's
+    result and the frame results."""
+    import suitcap
+    from suitcap import eval as ev
+
+    core, _ = _shipped()
+    images = str(cap / "images" / "{camera}" / "{frame}.png")
+    core.run_capture(
+        os.path.join(ROOT, "configs", "cnn.yaml"), str(cap / "rig"), str(cap / "suit.json"), images, str(run),
+        overrides, list(suitcap.plugin_dirs()), False, True, True,
+    )  # fmt: skip
+    frames = [json.loads(p.read_text()) for p in sorted((run / "frames").glob("*.json"))]
+    return ev.evaluate(cap, run, c3d=None), frames
+
+
 def test_reading_across_cameras_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):
     """configs/cnn.yaml's `multiview.read_across` on the held-out scene: squares read unsure in one camera and read
     the same on the same square in another, confirmed by the frame's points, label at least the visible corners of
     the same run without it (on 4 cameras nothing more; labelbench's 16 gain), with no wrong id and no wrong 3D
     point; the path runs, and the image results keep the unsure squares."""
-    import suitcap
-    from suitcap import eval as ev
-
-    core, _ = _shipped()
-    cap = heldout_capture
-    images = str(cap / "images" / "{camera}" / "{frame}.png")
     results = {}
     for flag in ("false", "true"):
-        run = tmp_path / f"run-{flag}"
         # read_unread (on in configs/cnn.yaml since session 25) needs read_across
         overrides = [f"multiview.read_across={flag}", "temporal.enabled=false"]
         overrides += ["multiview.read_unread=false"] if flag == "false" else []
-        core.run_capture(
-            os.path.join(ROOT, "configs", "cnn.yaml"), str(cap / "rig"), str(cap / "suit.json"), images, str(run),
-            overrides, list(suitcap.plugin_dirs()), False, True, True,
-        )  # fmt: skip
-        results[flag] = ev.evaluate(cap, run, c3d=None)
-        frames = [json.loads(p.read_text()) for p in sorted((run / "frames").glob("*.json"))]
+        results[flag], frames = _run_heldout(heldout_capture, tmp_path / f"run-{flag}", overrides)
         read = [sum(f["multiview"][k] for f in frames) for k in ("read_codes", "read_labels")]
         assert (min(read) > 0) == (flag == "true"), read
     image = json.loads(next((tmp_path / "run-true" / "images").glob("*/*.json")).read_text())
@@ -589,27 +593,15 @@ def test_square_completion_in_3d_labels_more_of_a_heldout_capture(heldout_captur
     configs/cnn.yaml on the held-out scene: squares with three triangulated corners give their fourth a point from
     two or more cameras, and the frames' checked labels name more visible corners than the same run without it,
     with no wrong id and no wrong 3D point."""
-    import suitcap
-    from suitcap import eval as ev
-
-    core, _ = _shipped()
-    cap = heldout_capture
-    images = str(cap / "images" / "{camera}" / "{frame}.png")
     results, completed = {}, {}
     for rounds in ("0", "3"):
-        run = tmp_path / f"run-{rounds}"
         # off in configs/cnn.yaml: on labelbench +0.21 points, the same wrong ids, but 2.2 % of the added labels wrong
         overrides = [
             "temporal.enabled=false",
             f"multiview.complete_rounds={rounds}",
             "multiview.complete_tolerance=0.08",
         ]
-        core.run_capture(
-            os.path.join(ROOT, "configs", "cnn.yaml"), str(cap / "rig"), str(cap / "suit.json"), images, str(run),
-            overrides, list(suitcap.plugin_dirs()), False, True, True,
-        )  # fmt: skip
-        results[rounds] = ev.evaluate(cap, run, c3d=None)
-        frames = [json.loads(p.read_text()) for p in sorted((run / "frames").glob("*.json"))]
+        results[rounds], frames = _run_heldout(heldout_capture, tmp_path / f"run-{rounds}", overrides)
         completed[rounds] = [sum(f["multiview"][k] for f in frames) for k in ("completed_points", "completed_labels")]
     assert completed["0"] == [0, 0] and min(completed["3"]) > 0, completed
     off, on = results["0"]["labels_multiview"], results["3"]["labels_multiview"]
