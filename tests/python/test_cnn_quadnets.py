@@ -524,32 +524,6 @@ HELDOUT_MIN_READ_ACROSS_GAIN = 0
 HELDOUT_MIN_COMPLETION_GAIN = 1
 
 
-def test_multiview_check_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):
-    """The whole pipeline (suitcap-run's code, configs/cnn.yaml) on the held-out scene: the frames' checked labels
-    name more visible corners than the images' own labels, still with no wrong id, and the 3D points stay right."""
-    import suitcap
-    from suitcap import eval as ev
-
-    core, _ = _shipped()
-    cap, run = heldout_capture, tmp_path / "run"
-    images = str(cap / "images" / "{camera}" / "{frame}.png")
-    core.run_capture(
-        os.path.join(ROOT, "configs", "cnn.yaml"), str(cap / "rig"), str(cap / "suit.json"), images, str(run), [],
-        list(suitcap.plugin_dirs()), False, True, True,
-    )  # fmt: skip
-    summary = json.loads((run / "summary.json").read_text())
-    assert summary["counts"]["multiview_added"] > 0
-    frame = json.loads(sorted((run / "frames").glob("*.json"))[0].read_text())
-    assert set(frame["multiview"]) >= {"added", "dropped_rejected", "dropped_far", "dropped_occluded"}
-    r = ev.evaluate(cap, run, c3d=None)
-    per_image, mv = r["labels"], r["labels_multiview"]
-    assert per_image["wrong_id"] <= HELDOUT_MAX_WRONG_IDS and mv["wrong_id"] <= HELDOUT_MAX_WRONG_IDS
-    assert mv["wrong"] <= HELDOUT_MAX_WRONG_LABELS
-    assert mv["labeled_fraction"] >= HELDOUT_MIN_MULTIVIEW_FRACTION, mv
-    assert mv["labeled_fraction"] >= per_image["labeled_fraction"] + 0.02, (mv, per_image)
-    assert r["points3d"]["wrong"] == 0 and r["points3d"]["points"] > 200
-
-
 def _run_heldout(cap, run, overrides):
     """The whole pipeline (configs/cnn.yaml with `overrides`) on the held-out scene into `run`: the scorer's
     result and the frame results."""
@@ -564,6 +538,22 @@ def _run_heldout(cap, run, overrides):
     )  # fmt: skip
     frames = [json.loads(p.read_text()) for p in sorted((run / "frames").glob("*.json"))]
     return ev.evaluate(cap, run, c3d=None), frames
+
+
+def test_multiview_check_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):
+    """The whole pipeline (suitcap-run's code, configs/cnn.yaml) on the held-out scene: the frames' checked labels
+    name more visible corners than the images' own labels, still with no wrong id, and the 3D points stay right."""
+    run = tmp_path / "run"
+    r, frames = _run_heldout(heldout_capture, run, [])
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["counts"]["multiview_added"] > 0
+    assert set(frames[0]["multiview"]) >= {"added", "dropped_rejected", "dropped_far", "dropped_occluded"}
+    per_image, mv = r["labels"], r["labels_multiview"]
+    assert per_image["wrong_id"] <= HELDOUT_MAX_WRONG_IDS and mv["wrong_id"] <= HELDOUT_MAX_WRONG_IDS
+    assert mv["wrong"] <= HELDOUT_MAX_WRONG_LABELS
+    assert mv["labeled_fraction"] >= HELDOUT_MIN_MULTIVIEW_FRACTION, mv
+    assert mv["labeled_fraction"] >= per_image["labeled_fraction"] + 0.02, (mv, per_image)
+    assert r["points3d"]["wrong"] == 0 and r["points3d"]["points"] > 200
 
 
 def test_reading_across_cameras_labels_more_of_a_heldout_capture(heldout_capture, tmp_path):
